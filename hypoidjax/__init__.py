@@ -1,0 +1,29 @@
+"""hypoidjax: differentiable nonlinear dynamics of drivelines with a hypoid gear pair."""
+
+import importlib.metadata
+
+import jax
+
+
+jax.config.update("jax_enable_x64", True)
+
+from ._fourier import FourierSeries as FourierSeries, fit_samples as fit_samples
+from ._results import RESULTS as RESULTS
+from ._system import (
+    AbstractSystem as AbstractSystem,
+    Duffing as Duffing,
+    LinearSystem as LinearSystem,
+    Mathieu as Mathieu,
+)
+from ._systems.torsional import (
+    DimensionalScales as DimensionalScales,
+    TorsionalGearPair as TorsionalGearPair,
+    backlash as backlash,
+)
+from .presets import PRESETS as PRESETS, preset as preset, preset_names as preset_names
+
+
+try:
+    __version__ = importlib.metadata.version("hypoidjax")
+except importlib.metadata.PackageNotFoundError:  # running from a source tree
+    __version__ = "0.1.0"
