@@ -20,6 +20,14 @@ from ._systems.torsional import (
     TorsionalGearPair as TorsionalGearPair,
     backlash as backlash,
 )
+# --- core solvers (issue 2) ---
+
+# --- analysis (issue 3) ---
+
+# --- components I (issue 4) ---
+
+# --- components II (issue 5) ---
+
 from .presets import PRESETS as PRESETS, preset as preset, preset_names as preset_names
 
 
