@@ -25,6 +25,14 @@ from ._systems.torsional import (
 # --- analysis (issue 3) ---
 
 # --- components I (issue 4) ---
+from ._components.beam import (
+    BeamModel as BeamModel,
+    BeamSection as BeamSection,
+    solid_section as solid_section,
+    timoshenko_beam_element as timoshenko_beam_element,
+    tube_section as tube_section,
+    uniform_beam as uniform_beam,
+)
 
 # --- components II (issue 5) ---
 
