@@ -21,6 +21,19 @@ from ._systems.torsional import (
     backlash as backlash,
 )
 # --- core solvers (issue 2) ---
+from ._solvers.continuation import (
+    BIFURCATION_LABELS as BIFURCATION_LABELS,
+    Branch as Branch,
+    continuation as continuation,
+)
+from ._solvers.floquet import FloquetSolution as FloquetSolution, floquet as floquet, monodromy as monodromy
+from ._solvers.hbm import (
+    HarmonicBalance as HarmonicBalance,
+    HBMSolution as HBMSolution,
+    default_samples as default_samples,
+    signal_statistics as signal_statistics,
+    solve_hbm as solve_hbm,
+)
 
 # --- analysis (issue 3) ---
 

@@ -28,12 +28,18 @@ def _harmonic_numbers(ncoeff: int) -> np.ndarray:
     return np.concatenate([[0], np.repeat(np.arange(1, (ncoeff - 1) // 2 + 1), 2)])
 
 
-def basis(phase: Float[Array, "..."], n_harmonics: int) -> Float[Array, "... ncoeff"]:
-    """``[1, cos φ, sin φ, cos 2φ, sin 2φ, ...]`` at each phase φ (radians)."""
-    r = jnp.arange(1, n_harmonics + 1, dtype=jnp.result_type(phase, float))
+def basis(phase, n_harmonics: int):
+    """``[1, cos φ, sin φ, cos 2φ, sin 2φ, ...]`` at each phase φ (radians), shape ``(..., 2R+1)``.
+
+    A NumPy `phase` gives a NumPy result (constant matrices built at trace time); anything else
+    is computed with `jax.numpy`.
+    """
+    xp = np if isinstance(phase, (np.ndarray, float, int)) else jnp
+    phase = xp.asarray(phase, dtype=float)
+    r = xp.arange(1, n_harmonics + 1, dtype=float)
     arg = phase[..., None] * r
-    cs = jnp.stack([jnp.cos(arg), jnp.sin(arg)], axis=-1).reshape(*phase.shape, 2 * n_harmonics)
-    return jnp.concatenate([jnp.ones((*phase.shape, 1), cs.dtype), cs], axis=-1)
+    cs = xp.stack([xp.cos(arg), xp.sin(arg)], axis=-1).reshape(*phase.shape, 2 * n_harmonics)
+    return xp.concatenate([xp.ones((*phase.shape, 1)), cs], axis=-1)
 
 
 def derivative_matrix(n_harmonics: int) -> np.ndarray:
@@ -124,6 +130,6 @@ def fit_samples(values, n_harmonics: int) -> FourierSeries:
             f"samples; got {n}."
         )
     phase = 2 * np.pi * np.arange(n) / n
-    e = np.asarray(basis(jnp.asarray(phase), n_harmonics))
+    e = basis(phase, n_harmonics)
     c, *_ = np.linalg.lstsq(e, values, rcond=None)
     return FourierSeries(c)

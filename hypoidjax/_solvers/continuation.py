@@ -1,0 +1,357 @@
+"""Pseudo-arclength continuation of harmonic-balance solutions in Ω (section 3.3.2).
+
+The unknowns ``u = (X, Ω)`` (harmonic coefficients and frequency) follow the solution curve
+``R(X, Ω) = 0``. Each step predicts along the unit tangent ``τ`` (the null vector of
+``[∂R/∂X, ∂R/∂Ω]``, oriented by ``τ_prev · τ > 0``), ``u_pred = u + h τ``, and corrects with
+Newton (optimistix) on the augmented system ``R(u) = 0, τ · (u - u_pred) = 0``. The step
+``h`` grows after easy corrections, shrinks after hard ones, and halves after a failure;
+below `min_step` the branch ends with a result code, keeping every converged point. Folds
+(turning points) are where ``dΩ/ds`` changes sign. Every accepted point gets its Floquet
+multipliers. The whole loop is one compiled ``lax.while_loop`` over fixed-size buffers.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Bool, Complex, Float, Int
+
+from .._fourier import basis
+from .._results import RESULTS
+from .._system import AbstractSystem
+from .._validation import check_int
+from .floquet import monodromy, sorted_multipliers
+from .hbm import HarmonicBalance, signal_statistics, solve_hbm
+
+
+#: Bifurcation labels stored per point (the change between point i-1 and i).
+BIFURCATION_LABELS = ("", "fold", "period-doubling", "neimark-sacker")
+NO_BIFURCATION, FOLD, PERIOD_DOUBLING, NEIMARK_SACKER = range(4)
+
+
+class Branch(eqx.Module):
+    """A continued branch of periodic solutions; rows ``i < n_points`` are valid, in order.
+
+    Per point: `omega` (Ω), `coeffs` ``(2R+1, ndof)``, `mean`, `rms` (of the output DOF minus
+    its mean), `xmax`, `xmin`, `multipliers` (Floquet, largest modulus first), `stable`,
+    `label` (index into `BIFURCATION_LABELS`: the stability change between this point and the
+    previous one), `iterations` (Newton), `converged`, `valid`, and `domega_ds` (tangent's Ω
+    component). `result` says how the branch ended.
+    """
+
+    omega: Float[Array, " P"]
+    coeffs: Float[Array, "P ncoeff ndof"]
+    mean: Float[Array, " P"]
+    rms: Float[Array, " P"]
+    xmax: Float[Array, " P"]
+    xmin: Float[Array, " P"]
+    multipliers: Complex[Array, "P m"]
+    stable: Bool[Array, " P"]
+    label: Int[Array, " P"]
+    iterations: Int[Array, " P"]
+    converged: Bool[Array, " P"]
+    valid: Bool[Array, " P"]
+    domega_ds: Float[Array, " P"]
+    n_points: Int[Array, ""]
+    result: RESULTS
+    hb: HarmonicBalance
+    dof: int = eqx.field(static=True, default=0)
+
+    def __len__(self) -> int:
+        return int(self.n_points)
+
+    def to_numpy(self) -> dict:
+        """The valid points as NumPy arrays (and `label` as strings)."""
+        n = int(self.n_points)
+        out = {
+            k: np.asarray(getattr(self, k))[:n]
+            for k in ("omega", "mean", "rms", "xmax", "xmin", "stable", "iterations", "converged", "domega_ds")
+        }
+        out["coeffs"] = np.asarray(self.coeffs)[:n]
+        out["multipliers"] = np.asarray(self.multipliers)[:n]
+        out["label"] = np.array([BIFURCATION_LABELS[i] for i in np.asarray(self.label)[:n]], dtype=object)
+        return out
+
+    def bifurcations(self) -> list[tuple[int, str, float]]:
+        """``(index, label, Ω)`` for every labelled point, in branch order."""
+        d = self.to_numpy()
+        return [(i, lab, float(d["omega"][i])) for i, lab in enumerate(d["label"]) if lab]
+
+    def turning_points(self) -> list[float]:
+        """Ω at the folds (where dΩ/ds changes sign), in branch order (interpolated)."""
+        d = self.to_numpy()
+        s = d["domega_ds"]
+        out = []
+        for i in np.nonzero(np.sign(s[1:]) != np.sign(s[:-1]))[0]:
+            a, b = s[i], s[i + 1]
+            f = a / (a - b)
+            out.append(float(d["omega"][i] + f * (d["omega"][i + 1] - d["omega"][i])))
+        return out
+
+    def time_series(self, i: int, n_time: int = 512, n_periods: int = 1):
+        """``(t, q)`` of point `i` over `n_periods` response periods ``2πν/Ω``."""
+        omega = float(self.omega[i])
+        w = omega / self.hb.subharmonic
+        t = np.linspace(0.0, n_periods * 2 * np.pi / w, n_time * n_periods, endpoint=False)
+        q = basis(jnp.asarray(w * t), self.hb.n_harmonics) @ self.coeffs[i]
+        return t, np.asarray(q)
+
+    def physical(self, scales) -> dict:
+        """Frequencies in Hz and displacements in µm, given [`hypoidjax.DimensionalScales`][]."""
+        d = self.to_numpy()
+        out = {"frequency_hz": np.asarray(scales.omega_to_hz(d["omega"]))}
+        for k in ("mean", "rms", "xmax", "xmin"):
+            out[f"{k}_um"] = np.asarray(scales.x_to_um(d[k]))
+        out["stable"] = d["stable"]
+        return out
+
+
+class _Options(eqx.Module):
+    max_points: int = eqx.field(static=True)
+    newton_steps: int = eqx.field(static=True)
+    floquet_steps: int = eqx.field(static=True)
+    stability: bool = eqx.field(static=True)
+    dof: int = eqx.field(static=True)
+    step: Array
+    min_step: Array
+    max_step: Array
+    tol: Array
+    stable_tol: Array
+    cos_max_turn: Array
+
+
+def _augment(hb, system, shape):
+    def residual(u):
+        x = u[:-1].reshape(shape)
+        return hb.residual(system, x, u[-1]).ravel()
+
+    return residual
+
+
+def _tangent(residual, u, t_prev):
+    jac = jax.jacfwd(residual)(u)
+    a = jnp.concatenate([jac, t_prev[None, :]], axis=0)
+    rhs = jnp.zeros(u.shape[0]).at[-1].set(1.0)
+    t = jnp.linalg.solve(a, rhs)
+    return t / jnp.linalg.norm(t)
+
+
+@eqx.filter_jit
+def _continue(system, hb, omega_min, omega_max, x0, direction, opts: _Options):
+    shape = x0.shape
+    ndof = shape[1]
+    nu = x0.size + 1
+    p = opts.max_points
+    residual = _augment(hb, system, shape)
+
+    start = solve_hbm(system, jnp.where(direction > 0, omega_min, omega_max), hb, x0)
+    u0 = jnp.concatenate([start.coeffs.ravel(), start.omega[None]])
+    t0 = _tangent(residual, u0, jnp.zeros(nu).at[-1].set(direction))
+
+    def multipliers(u):
+        if not opts.stability:
+            return jnp.full(2 * ndof, jnp.nan + 0j)
+        mono = monodromy(system, hb, u[:-1].reshape(shape), u[-1], opts.floquet_steps)
+        return sorted_multipliers(mono)
+
+    bufs = dict(
+        u=jnp.zeros((p, nu)).at[0].set(u0),
+        mu=jnp.zeros((p, 2 * ndof), complex).at[0].set(multipliers(u0)),
+        it=jnp.zeros(p, int).at[0].set(start.iterations),
+        ds=jnp.zeros(p).at[0].set(t0[-1]),
+    )
+    started = start.result == RESULTS.successful
+    init = (
+        jnp.asarray(1),
+        u0,
+        t0,
+        opts.step,
+        ~started,
+        RESULTS.where(started, RESULTS.successful, RESULTS.start_failed),
+        bufs,
+    )
+
+    def corrector_fn(u, args):
+        u_pred, tau = args
+        return jnp.concatenate([residual(u), jnp.dot(tau, u - u_pred)[None]])
+
+    solver = optx.Newton(rtol=1e-12, atol=0.1 * opts.tol)
+
+    def cond(state):
+        return ~state[4]
+
+    def body(state):
+        i, u, tau, h, _, result, bufs = state
+        u_pred = u + h * tau
+        sol = optx.root_find(
+            corrector_fn, solver, u_pred, (u_pred, tau), max_steps=opts.newton_steps, throw=False
+        )
+        u_new = sol.value
+        rnorm = jnp.max(jnp.abs(residual(u_new)))
+        tau_new = _tangent(residual, u_new, tau)
+        ok = (
+            (sol.result == optx.RESULTS.successful)
+            & jnp.isfinite(rnorm)
+            & (rnorm < opts.tol)
+            & (jnp.dot(tau_new, tau) > opts.cos_max_turn)
+        )
+        iters = sol.stats["num_steps"]
+
+        def accept(_):
+            new_bufs = dict(
+                u=bufs["u"].at[i].set(u_new),
+                mu=bufs["mu"].at[i].set(multipliers(u_new)),
+                it=bufs["it"].at[i].set(iters),
+                ds=bufs["ds"].at[i].set(tau_new[-1]),
+            )
+            grow = jnp.where(iters <= 3, 1.6, jnp.where(iters >= 7, 0.6, 1.0))
+            h_new = jnp.clip(h * grow, opts.min_step, opts.max_step)
+            w = u_new[-1]
+            left = (w > omega_max) | (w < omega_min)
+            full = i + 1 >= p
+            done = left | full
+            res = RESULTS.where(full & ~left, RESULTS.max_branch_points, RESULTS.successful)
+            return i + 1, u_new, tau_new, h_new, done, res, new_bufs
+
+        def reject(_):
+            h_new = 0.5 * h
+            done = h_new < opts.min_step
+            res = RESULTS.where(done, RESULTS.continuation_step_too_small, RESULTS.successful)
+            return i, u, tau, h_new, done, res, bufs
+
+        return jax.lax.cond(ok, accept, reject, None)
+
+    n, _, _, _, _, result, bufs = jax.lax.while_loop(cond, body, init)
+    n = jnp.where(started, n, 0)
+    return n, result, bufs
+
+
+def _labels(stable, mu, ds, valid):
+    lead = mu[:, 0]
+    sign_change = (jnp.sign(ds[1:]) != jnp.sign(ds[:-1])) & valid[1:]
+    stab_change = (stable[1:] != stable[:-1]) & valid[1:]
+    unstable_lead = jnp.where(stable[1:, None], mu[:-1], mu[1:])[:, 0]
+    is_complex = jnp.abs(unstable_lead.imag) > 1e-6 * jnp.abs(unstable_lead)
+    kind = jnp.where(is_complex, NEIMARK_SACKER, jnp.where(unstable_lead.real < 0, PERIOD_DOUBLING, FOLD))
+    lab = jnp.where(sign_change, FOLD, jnp.where(stab_change, kind, NO_BIFURCATION))
+    del lead
+    return jnp.concatenate([jnp.zeros(1, int), lab])
+
+
+@eqx.filter_jit
+def _postprocess(hb, n, bufs, result, shape, opts: _Options):
+    p = opts.max_points
+    valid = jnp.arange(p) < n
+    u = bufs["u"]
+    coeffs = u[:, :-1].reshape(p, *shape)
+    stats = jax.vmap(lambda c: signal_statistics(hb, c, opts.dof))(coeffs)
+    mu = bufs["mu"]
+    stable = jnp.where(opts.stability, jnp.abs(mu[:, 0]) <= 1 + opts.stable_tol, False) & valid
+    label = jnp.where(valid, _labels(stable, mu, bufs["ds"], valid), 0)
+    return Branch(
+        omega=u[:, -1],
+        coeffs=coeffs,
+        mean=stats[0],
+        rms=stats[1],
+        xmax=stats[2],
+        xmin=stats[3],
+        multipliers=mu,
+        stable=stable,
+        label=label,
+        iterations=bufs["it"],
+        converged=valid,
+        valid=valid,
+        domega_ds=bufs["ds"],
+        n_points=n,
+        result=result,
+        hb=hb,
+        dof=opts.dof,
+    )
+
+
+def continuation(
+    system: AbstractSystem,
+    omega_min: float,
+    omega_max: float,
+    *,
+    harmonics: int = 16,
+    samples: int | None = None,
+    subharmonic: int = 1,
+    start=None,
+    direction: int = 1,
+    step: float = 0.02,
+    min_step: float = 1e-6,
+    max_step: float = 0.1,
+    max_points: int = 2000,
+    newton_steps: int = 12,
+    tol: float = 1e-8,
+    stability: bool = True,
+    floquet_steps: int | None = None,
+    stable_tol: float = 1e-6,
+    max_turn_deg: float = 35.0,
+    dof: int = 0,
+    throw: bool = False,
+) -> Branch:
+    """Continue the periodic solutions of `system` in Ω over ``[omega_min, omega_max]``.
+
+    **Arguments:**
+
+    - `system`: any [`hypoidjax.AbstractSystem`][].
+    - `omega_min`, `omega_max`: the frequency range (dimensionless for the gear pair).
+    - `harmonics`, `samples`, `subharmonic`: R, n and ν of [`hypoidjax.HarmonicBalance`][].
+    - `start`: start coefficients ``(2R+1, ndof)``; default the linear response about the
+      system's reference state (the first Newton step from it is the linearised HBM solution).
+    - `direction`: +1 starts at `omega_min` going up, -1 at `omega_max` going down.
+    - `step`, `min_step`, `max_step`: arclength step control in the ``(X, Ω)`` space.
+    - `max_points`: buffer size; the branch ends with ``RESULTS.max_branch_points`` if full.
+    - `newton_steps`, `tol`: corrector iterations and max-norm residual tolerance.
+    - `stability`, `floquet_steps`, `stable_tol`: Floquet multipliers at every point.
+    - `max_turn_deg`: steps turning the tangent by more than this are retried smaller
+      (guards against branch jumping).
+    - `dof`: the DOF whose mean/RMS/max/min are stored (the gear pair has one).
+    - `throw`: raise if the branch did not end successfully (default: report `result`).
+
+    **Returns:** a [`hypoidjax.Branch`][].
+    """
+    hb = HarmonicBalance(harmonics, samples, subharmonic)
+    w = "continuation"
+    lo, hi = float(omega_min), float(omega_max)
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0 or hi <= lo:
+        raise ValueError(
+            f"`{w}(omega_min={omega_min!r}, omega_max={omega_max!r})`: expected a finite range "
+            "0 < omega_min < omega_max."
+        )
+    if direction not in (1, -1):
+        raise ValueError(f"`{w}(direction={direction!r})`: expected +1 or -1.")
+    check_int(w, "max_points", max_points, 2)
+    check_int(w, "newton_steps", newton_steps, 1)
+    if not (0 < min_step <= step <= max_step):
+        raise ValueError(
+            f"`{w}(step={step!r}, min_step={min_step!r}, max_step={max_step!r})`: expected "
+            "0 < min_step <= step <= max_step."
+        )
+    if not 0 <= dof < system.ndof:
+        raise ValueError(f"`{w}(dof={dof!r})`: expected 0 <= dof < ndof = {system.ndof}.")
+    x0 = hb.initial_coeffs(system) if start is None else jnp.asarray(start, float)
+    if x0.shape != (hb.ncoeff, system.ndof):
+        raise ValueError(f"`{w}(start=...)` has shape {x0.shape}; expected {(hb.ncoeff, system.ndof)}.")
+    opts = _Options(
+        max_points=max_points,
+        newton_steps=newton_steps,
+        floquet_steps=floquet_steps or hb.n_samples,
+        stability=stability,
+        dof=dof,
+        step=jnp.asarray(step, float),
+        min_step=jnp.asarray(min_step, float),
+        max_step=jnp.asarray(max_step, float),
+        tol=jnp.asarray(tol, float),
+        stable_tol=jnp.asarray(stable_tol, float),
+        cos_max_turn=jnp.asarray(np.cos(np.deg2rad(max_turn_deg)), float),
+    )
+    lo_a, hi_a = jnp.asarray(lo), jnp.asarray(hi)
+    n, result, bufs = _continue(system, hb, lo_a, hi_a, x0, jnp.asarray(float(direction)), opts)
+    branch = _postprocess(hb, n, bufs, result, x0.shape, opts)
+    if throw:
+        branch = branch.result.error_if(branch, branch.result != RESULTS.successful)
+    return branch

@@ -1,0 +1,192 @@
+"""Multi-term harmonic balance with the alternating frequency-time (AFT) scheme (eqs 3.32-3.48).
+
+Unknowns are the harmonic coefficients ``X`` (shape ``(2R+1, ndof)``, layout of
+[`hypoidjax._fourier`][]) of a period-ν solution with fundamental frequency ``w = Ω/ν``:
+
+$$q(t) = X_0 + \\sum_{r=1}^{R} X_{2r-1} \\cos(r w t) + X_{2r} \\sin(r w t).$$
+
+The residual samples ``q, q', q''`` at ``n`` equally spaced instants of the period
+``T = 2πν/Ω``, evaluates ``M q'' - F(t, q, q'; Ω)`` at every sample (the text's enhancement:
+all forces, not only the backlash function, go through the DFT, eq 3.46) and projects back
+onto the harmonics by the DFT. The Jacobian comes from autodiff; Newton is optimistix's.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Float, Int
+
+from .._fourier import basis, derivative_matrix, n_coeffs
+from .._results import RESULTS
+from .._system import AbstractSystem
+from .._validation import check_int
+
+
+class HarmonicBalance(eqx.Module):
+    """Static discretisation of a periodic solution: harmonics, samples, sub-harmonic order.
+
+    **Arguments:**
+
+    - `n_harmonics`: R, the number of harmonics of the fundamental ``Ω/ν`` (≥ 1).
+    - `n_samples`: n, AFT samples per period ``2πν/Ω``; must exceed ``2R`` (eq 3.45). The
+      default ``n = 16 R`` (rounded up to a power of two) comes from the convergence study
+      in ``benchmarks/bench_samples.py``: the backlash kink makes the DFT converge only
+      algebraically in n.
+    - `subharmonic`: ν ≥ 1; period-ν solutions (chapter 4). Mesh harmonic a sits at
+      response harmonic ``a ν``.
+    """
+
+    n_harmonics: int = eqx.field(static=True)
+    n_samples: int = eqx.field(static=True, default=None)
+    subharmonic: int = eqx.field(static=True, default=1)
+
+    def __post_init__(self):
+        r = check_int("HarmonicBalance", "n_harmonics", self.n_harmonics, 1)
+        if self.n_samples is None:
+            self.n_samples = default_samples(r)
+
+    def __check_init__(self):
+        r = self.n_harmonics
+        check_int("HarmonicBalance", "subharmonic", self.subharmonic, 1)
+        check_int(
+            "HarmonicBalance",
+            "n_samples",
+            self.n_samples,
+            2 * r + 1,
+            f"an integer > 2 R = {2 * r} (R = {r} harmonics need at least {2 * r + 1} samples)",
+        )
+
+    @property
+    def ncoeff(self) -> int:
+        return n_coeffs(self.n_harmonics)
+
+    def fundamental(self, omega):
+        """Fundamental frequency ``w = Ω/ν`` of the response."""
+        return omega / self.subharmonic
+
+    def period(self, omega):
+        return 2 * jnp.pi * self.subharmonic / omega
+
+    def sample_phases(self) -> np.ndarray:
+        return 2 * np.pi * np.arange(self.n_samples) / self.n_samples
+
+    def synthesis(self) -> Float[Array, "n ncoeff"]:
+        """``E``: coefficients → samples."""
+        return jnp.asarray(basis(self.sample_phases(), self.n_harmonics))
+
+    def analysis(self) -> Float[Array, "ncoeff n"]:
+        """``P``: samples → coefficients (the DFT; exact inverse of ``E`` on R harmonics)."""
+        e = basis(self.sample_phases(), self.n_harmonics)
+        w = np.full(self.ncoeff, 2.0 / self.n_samples)
+        w[0] = 1.0 / self.n_samples
+        return jnp.asarray(e.T * w[:, None])
+
+    def states(self, coeffs, omega):
+        """Samples ``(t, q, q', q'')`` of the period from the coefficients."""
+        e = self.synthesis()
+        d = jnp.asarray(derivative_matrix(self.n_harmonics))
+        w = self.fundamental(omega)
+        t = jnp.asarray(self.sample_phases()) / w
+        q = e @ coeffs
+        v = w * (e @ (d @ coeffs))
+        a = w**2 * (e @ (d @ (d @ coeffs)))
+        return t, q, v, a
+
+    def residual(self, system: AbstractSystem, coeffs, omega):
+        """Harmonic-balance residual ``P (M q'' - F)`` of shape ``(2R+1, ndof)`` (eq 3.46)."""
+        t, q, v, a = self.states(coeffs, omega)
+        f = jax.vmap(system.force, in_axes=(0, 0, 0, None))(t, q, v, omega)
+        return self.analysis() @ (a @ system.mass_matrix().T - f)
+
+    def evaluate(self, coeffs, t):
+        """``q(t)`` at arbitrary times for fundamental phase ``w t`` given as `t` (phases)."""
+        return basis(jnp.asarray(t), self.n_harmonics) @ coeffs
+
+    def initial_coeffs(self, system: AbstractSystem):
+        """Coefficients of the constant reference state (start guess)."""
+        return jnp.zeros((self.ncoeff, system.ndof)).at[0].set(system.reference_state())
+
+
+def default_samples(n_harmonics: int) -> int:
+    """Default AFT samples for R harmonics: 16 R rounded up to a power of two (≥ 64)."""
+    return int(max(64, 2 ** int(np.ceil(np.log2(16 * n_harmonics)))))
+
+
+def signal_statistics(hb: HarmonicBalance, coeffs, dof: int = 0, n_fine: int | None = None):
+    """``(mean, rms, max, min)`` of DOF `dof`; RMS of the signal minus its mean (what the text plots)."""
+    c = coeffs[:, dof]
+    mean = c[0]
+    rms = jnp.sqrt(0.5 * jnp.sum(c[1:] ** 2))
+    n_fine = n_fine or 4 * hb.n_samples
+    phase = np.linspace(0.0, 2 * np.pi, n_fine, endpoint=False)
+    x = jnp.asarray(basis(phase, hb.n_harmonics)) @ c
+    return mean, rms, jnp.max(x), jnp.min(x)
+
+
+class HBMSolution(eqx.Module):
+    """A harmonic-balance solution at one frequency.
+
+    - `coeffs`: ``(2R+1, ndof)`` harmonic coefficients. `omega`: excitation frequency Ω.
+    - `residual_norm`: max-norm of the residual at `coeffs`. `iterations`: Newton steps.
+    - `result`: [`hypoidjax.RESULTS`][]; `converged` is ``result == successful``.
+    """
+
+    coeffs: Float[Array, "ncoeff ndof"]
+    omega: Float[Array, ""]
+    residual_norm: Float[Array, ""]
+    iterations: Int[Array, ""]
+    result: RESULTS
+
+    @property
+    def converged(self):
+        return self.result == RESULTS.successful
+
+
+@eqx.filter_jit
+def solve_hbm(
+    system: AbstractSystem,
+    omega,
+    hb: HarmonicBalance,
+    coeffs0=None,
+    *,
+    rtol: float = 1e-10,
+    atol: float = 1e-10,
+    max_steps: int = 50,
+    throw: bool = False,
+) -> HBMSolution:
+    """Solve the harmonic-balance equations at fixed Ω by Newton (optimistix).
+
+    If plain Newton fails (near grazing contact the residual is only piecewise smooth),
+    a Levenberg-Marquardt solve from the same start is tried, which damps the steps.
+    A point is reported converged only if the final residual max-norm is below
+    ``100 atol`` and finite.
+    """
+    omega = jnp.asarray(omega, float)
+    x0 = hb.initial_coeffs(system) if coeffs0 is None else jnp.asarray(coeffs0, float)
+    fn = lambda x, w: hb.residual(system, x, w)
+    newton = optx.root_find(
+        fn, optx.Newton(rtol=rtol, atol=atol), x0, omega, max_steps=max_steps, throw=False
+    )
+
+    def fallback(_):
+        s = optx.root_find(
+            fn,
+            optx.LevenbergMarquardt(rtol=rtol, atol=atol),
+            x0,
+            omega,
+            max_steps=4 * max_steps,
+            throw=False,
+        )
+        return s.value, s.stats["num_steps"]
+
+    ok = newton.result == optx.RESULTS.successful
+    value, steps = jax.lax.cond(ok, lambda _: (newton.value, newton.stats["num_steps"]), fallback, None)
+    rnorm = jnp.max(jnp.abs(fn(value, omega)))
+    good = jnp.isfinite(rnorm) & (rnorm < 100 * atol)
+    result = RESULTS.where(good, RESULTS.successful, RESULTS.nonlinear_divergence)
+    sol = HBMSolution(value, omega, rnorm, steps, result)
+    if throw:
+        sol = result.error_if(sol, result != RESULTS.successful)
+    return sol
