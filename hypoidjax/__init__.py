@@ -36,6 +36,26 @@ from ._solvers.hbm import (
 )
 
 # --- analysis (issue 3) ---
+from ._solvers.analysis import (
+    APERIODIC as APERIODIC,
+    IMPACT_NAMES as IMPACT_NAMES,
+    ResponseSummary as ResponseSummary,
+    detect_period as detect_period,
+    impact_class as impact_class,
+    period_label as period_label,
+    phase_plane as phase_plane,
+    poincare_points as poincare_points,
+    spectrum as spectrum,
+    summarise as summarise,
+    zero_one_test as zero_one_test,
+)
+from ._solvers.integrate import (
+    LyapunovResult as LyapunovResult,
+    SteadyState as SteadyState,
+    lyapunov_exponent as lyapunov_exponent,
+    scipy_reference as scipy_reference,
+    steady_state as steady_state,
+)
 
 # --- components I (issue 4) ---
 from ._components.beam import (
