@@ -66,6 +66,11 @@ from ._components.beam import (
     tube_section as tube_section,
     uniform_beam as uniform_beam,
 )
+from ._components.bearing import (
+    RollingBearing as RollingBearing,
+    iso_line_contact_constant as iso_line_contact_constant,
+    table_bearing as table_bearing,
+)
 
 # --- components II (issue 5) ---
 
