@@ -71,6 +71,10 @@ from ._components.bearing import (
     iso_line_contact_constant as iso_line_contact_constant,
     table_bearing as table_bearing,
 )
+from ._components.shaft import (
+    ShaftBearingAssembly as ShaftBearingAssembly,
+    shaft_assembly_example as shaft_assembly_example,
+)
 
 # --- components II (issue 5) ---
 

@@ -296,3 +296,51 @@ def table_bearing(number: int, table: str = "5.1", *, orientation: int = 1, leng
 def bearing_example() -> RollingBearing:
     """Bearing #1 of Table 5.1 (17 rollers, r_p = 55 mm, α0 = 0.237 rad, L = 40 mm)."""
     return table_bearing(1)
+
+
+def kxx_over_angle(bearing: RollingBearing, axial_load, radial_load=0.0, angle_max_deg=30.0,
+                   n_samples: int = 61):
+    """k_xx [N/m] over cage angles 0..`angle_max_deg` at the operating point (Fig 5.6's axes).
+
+    Returns ``(angles_deg, kxx, d)``; the displacement `d` is solved once at cage angle 0 and
+    held (the text's assumption: load variation negligible, only the orbit changes).
+    """
+    d, _ = bearing.operating_point(axial_load, radial_load)
+    phi = jnp.linspace(0.0, jnp.deg2rad(angle_max_deg), n_samples)
+    k = jax.vmap(lambda p: bearing.stiffness(d, p)[0, 0])(phi)
+    return np.rad2deg(np.asarray(phi)), np.asarray(k), d
+
+
+def calibrate_to_band(number: int = 1, k_min=2510e6, k_max=2550e6, *, angle_max_deg=30.0,
+                      radial_bracket=(1.0, 2.2), n_bisect: int = 40, table: str = "5.1"):
+    """Radial load and effective roller length that put k_xx of bearing `number` in ``[k_min, k_max]``.
+
+    The text gives only the axial preload, the roller length and the band of Fig 5.6; the
+    ISO/TS 16281 constant with axial preload alone gives a constant k_xx (see the study). A
+    band needs a partly unloaded (or nearly unloaded) roller set, i.e. a radial load. With a
+    pure power law and no clearance the ratio ``(max - min)/max`` depends only on ``Fr/Fa``
+    and the stiffness scales as ``K_n^{1/n}``: bisect ``Fr/Fa`` in `radial_bracket` (the
+    branch where the first roller is about to unload) for the ratio, then scale the
+    effective length, ``L_we ∝ K_n^{9/8}``. Returns
+    ``dict(radial_to_axial=..., length_factor=...)``.
+    """
+    p = TABLE_5_1_BEARINGS[number]
+    b = table_bearing(number, table)
+    fa = p["axial_load"]
+    target = (k_max - k_min) / k_max
+
+    def ratio(r):
+        _, k, _ = kxx_over_angle(b, fa, r * fa, angle_max_deg)
+        return (k.max() - k.min()) / k.max(), k.max()
+
+    lo, hi = radial_bracket
+    for _ in range(n_bisect):
+        mid = 0.5 * (lo + hi)
+        if ratio(mid)[0] < target:
+            lo = mid
+        else:
+            hi = mid
+    r = 0.5 * (lo + hi)
+    kmax = ratio(r)[1]
+    n = EXPONENT["roller"]
+    return dict(radial_to_axial=float(r), length_factor=float((k_max / kmax) ** (n * 9 / 8)))
