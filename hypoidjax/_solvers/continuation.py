@@ -112,6 +112,7 @@ class _Options(eqx.Module):
     newton_steps: int = eqx.field(static=True)
     floquet_steps: int = eqx.field(static=True)
     stability: bool = eqx.field(static=True)
+    damped_start: bool = eqx.field(static=True)
     dof: int = eqx.field(static=True)
     step: Array
     min_step: Array
@@ -138,14 +139,14 @@ def _tangent(residual, u, t_prev):
 
 
 @eqx.filter_jit
-def _continue(system, hb, omega_min, omega_max, x0, direction, opts: _Options):
+def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts: _Options):
     shape = x0.shape
     ndof = shape[1]
     nu = x0.size + 1
     p = opts.max_points
     residual = _augment(hb, system, shape)
 
-    start = solve_hbm(system, jnp.where(direction > 0, omega_min, omega_max), hb, x0)
+    start = solve_hbm(system, omega_start, hb, x0, damped_fallback=opts.damped_start)
     u0 = jnp.concatenate([start.coeffs.ravel(), start.omega[None]])
     t0 = _tangent(residual, u0, jnp.zeros(nu).at[-1].set(direction))
 
@@ -279,6 +280,7 @@ def continuation(
     samples: int | None = None,
     subharmonic: int = 1,
     start=None,
+    start_omega: float | None = None,
     direction: int = 1,
     step: float = 0.02,
     min_step: float = 1e-6,
@@ -291,6 +293,7 @@ def continuation(
     stable_tol: float = 1e-6,
     max_turn_deg: float = 35.0,
     dof: int = 0,
+    damped_start: bool = False,
     throw: bool = False,
 ) -> Branch:
     """Continue the periodic solutions of `system` in Ω over ``[omega_min, omega_max]``.
@@ -302,13 +305,18 @@ def continuation(
     - `harmonics`, `samples`, `subharmonic`: R, n and ν of [`hypoidjax.HarmonicBalance`][].
     - `start`: start coefficients ``(2R+1, ndof)``; default the linear response about the
       system's reference state (the first Newton step from it is the linearised HBM solution).
-    - `direction`: +1 starts at `omega_min` going up, -1 at `omega_max` going down.
+    - `start_omega`: where the branch starts (default: `omega_min` for `direction` +1,
+      `omega_max` for -1). With `start` this continues from any known solution, e.g. a
+      period-2ν solution found by branch switching or from a time-integration state.
+    - `direction`: +1 goes up in Ω from the start, -1 goes down.
     - `step`, `min_step`, `max_step`: arclength step control in the ``(X, Ω)`` space.
     - `max_points`: buffer size; the branch ends with ``RESULTS.max_branch_points`` if full.
     - `newton_steps`, `tol`: corrector iterations and max-norm residual tolerance.
     - `stability`, `floquet_steps`, `stable_tol`: Floquet multipliers at every point.
     - `max_turn_deg`: steps turning the tangent by more than this are retried smaller
       (guards against branch jumping).
+    - `damped_start`: fall back to Levenberg-Marquardt if Newton fails at the start point
+      (costs compile time; the default linear start converges with plain Newton).
     - `dof`: the DOF whose mean/RMS/max/min are stored (the gear pair has one).
     - `throw`: raise if the branch did not end successfully (default: report `result`).
 
@@ -341,6 +349,7 @@ def continuation(
         newton_steps=newton_steps,
         floquet_steps=floquet_steps or hb.n_samples,
         stability=stability,
+        damped_start=damped_start,
         dof=dof,
         step=jnp.asarray(step, float),
         min_step=jnp.asarray(min_step, float),
@@ -349,8 +358,12 @@ def continuation(
         stable_tol=jnp.asarray(stable_tol, float),
         cos_max_turn=jnp.asarray(np.cos(np.deg2rad(max_turn_deg)), float),
     )
-    lo_a, hi_a = jnp.asarray(lo), jnp.asarray(hi)
-    n, result, bufs = _continue(system, hb, lo_a, hi_a, x0, jnp.asarray(float(direction)), opts)
+    if start_omega is None:
+        start_omega = lo if direction > 0 else hi
+    if not lo <= float(start_omega) <= hi:
+        raise ValueError(f"`{w}(start_omega={start_omega!r})`: expected a value in [{lo}, {hi}].")
+    lo_a, hi_a, st_a = jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(float(start_omega))
+    n, result, bufs = _continue(system, hb, lo_a, hi_a, st_a, x0, jnp.asarray(float(direction)), opts)
     branch = _postprocess(hb, n, bufs, result, x0.shape, opts)
     if throw:
         branch = branch.result.error_if(branch, branch.result != RESULTS.successful)

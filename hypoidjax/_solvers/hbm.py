@@ -154,12 +154,14 @@ def solve_hbm(
     rtol: float = 1e-10,
     atol: float = 1e-10,
     max_steps: int = 50,
+    damped_fallback: bool = True,
     throw: bool = False,
 ) -> HBMSolution:
     """Solve the harmonic-balance equations at fixed Ω by Newton (optimistix).
 
-    If plain Newton fails (near grazing contact the residual is only piecewise smooth),
-    a Levenberg-Marquardt solve from the same start is tried, which damps the steps.
+    If plain Newton fails (near grazing contact the residual is only piecewise smooth) and
+    `damped_fallback` is set, a Levenberg-Marquardt solve from the same start is tried,
+    which damps the steps.
     A point is reported converged only if the final residual max-norm is below
     ``100 atol`` and finite.
     """
@@ -182,7 +184,12 @@ def solve_hbm(
         return s.value, s.stats["num_steps"]
 
     ok = newton.result == optx.RESULTS.successful
-    value, steps = jax.lax.cond(ok, lambda _: (newton.value, newton.stats["num_steps"]), fallback, None)
+    if damped_fallback:
+        value, steps = jax.lax.cond(
+            ok, lambda _: (newton.value, newton.stats["num_steps"]), fallback, None
+        )
+    else:
+        value, steps = newton.value, newton.stats["num_steps"]
     rnorm = jnp.max(jnp.abs(fn(value, omega)))
     good = jnp.isfinite(rnorm) & (rnorm < 100 * atol)
     result = RESULTS.where(good, RESULTS.successful, RESULTS.nonlinear_divergence)

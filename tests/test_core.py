@@ -1,0 +1,238 @@
+"""Core solvers against closed forms: linear FRF, Duffing H=1, dead zone, Mathieu, baseline."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.optimize
+from helpers import finite_difference_jacobian, two_dof_linear
+
+import hypoidjax as hj
+
+
+# ----------------------------------------------------------------------------- Fourier layout
+def test_fourier_layout_and_derivative():
+    s = hj.FourierSeries.from_harmonics(1.0, [0.2, 0.0], [0.3, -0.1])
+    assert np.allclose(s.coeffs, [1.0, 0.2, 0.3, 0.0, -0.1])
+    phi = np.linspace(0, 2 * np.pi, 7)
+    expect = 1 + 0.2 * np.cos(phi) + 0.3 * np.sin(phi) - 0.1 * np.sin(2 * phi)
+    assert np.allclose(s(phi), expect)
+    d2 = -0.2 * np.cos(phi) - 0.3 * np.sin(phi) + 0.4 * np.sin(2 * phi)
+    assert np.allclose(s(phi, derivative=2), d2)
+    fit = hj.fit_samples(s(np.arange(16) * 2 * np.pi / 16), 2)
+    assert np.allclose(fit.coeffs, s.coeffs)
+
+
+def test_dft_roundtrip_is_exact_on_r_harmonics():
+    hb = hj.HarmonicBalance(5, 32)
+    c = np.random.default_rng(0).normal(size=(hb.ncoeff, 2))
+    assert np.allclose(hb.analysis() @ (hb.synthesis() @ c), c)
+
+
+# ----------------------------------------------------------------------------- linear limit
+@pytest.fixture(scope="module")
+def linear_branch():
+    sys = two_dof_linear()
+    return sys, hj.continuation(sys, 0.2, 2.5, harmonics=3, max_step=0.05)
+
+
+def test_linear_two_dof_against_analytic_frf(linear_branch):
+    sys, b = linear_branch
+    assert b.result == hj.RESULTS.successful
+    d = b.to_numpy()
+    assert len(d["omega"]) > 30
+    for w, c in zip(d["omega"], d["coeffs"]):
+        z = np.asarray(sys.receptance(w))
+        assert np.allclose(c[1], z.real, atol=1e-9)
+        assert np.allclose(c[2], -z.imag, atol=1e-9)
+        assert np.allclose(c[0], np.linalg.solve(np.asarray(sys.K), [0.2, 0.0]), atol=1e-10)
+        assert np.allclose(c[3:], 0.0, atol=1e-9)
+
+
+def test_linear_floquet_multipliers_are_exp_of_eigenvalues(linear_branch):
+    sys, b = linear_branch
+    i = 10
+    w = float(b.omega[i])
+    m, c, k = (np.asarray(a) for a in (sys.M, sys.C, sys.K))
+    a = np.block([[np.zeros((2, 2)), np.eye(2)], [-np.linalg.solve(m, k), -np.linalg.solve(m, c)]])
+    expect = np.exp(np.linalg.eigvals(a) * 2 * np.pi / w)
+    got = np.asarray(b.multipliers[i])
+    assert np.allclose(np.sort(np.abs(got)), np.sort(np.abs(expect)), rtol=1e-8)
+    assert bool(b.stable[: len(b)].all())
+
+
+# ----------------------------------------------------------------------------- Duffing H=1
+DUFFING_PEAK = (1.266634, 2.841625)
+
+
+def _amplitude(sol):
+    c = np.asarray(sol.coeffs)[:, 0]
+    return float(np.hypot(c[1], c[2]))
+
+
+def test_duffing_single_harmonic_closed_form():
+    duff = hj.Duffing()
+    hb = hj.HarmonicBalance(1, 16)
+    for w, amp in [DUFFING_PEAK, (1.116301, 1.0), (0.949406, 1.0)]:
+        # Start from the closed-form phase, x = A cos(Ωt - φ), tan φ = cΩ/(κ - μΩ² + 3γA²/4),
+        # so Newton lands on the intended one of the coexisting solutions.
+        phi = np.arctan2(0.05 * w, 1 - w**2 + 0.75 * 0.1 * amp**2)
+        guess = jnp.asarray([[0.0], [amp * np.cos(phi) * 1.01], [amp * np.sin(phi)]])
+        sol = hj.solve_hbm(duff, w, hb, guess)
+        assert sol.converged
+        # The stated Ω are rounded to 1e-6; dA/dΩ there is ~10, so agree to ~1e-5.
+        assert abs(_amplitude(sol) - amp) < 3e-5
+
+
+def test_duffing_continuation_reaches_the_closed_form_peak_and_fold():
+    b = hj.continuation(hj.Duffing(), 0.5, 2.0, harmonics=1, samples=16, max_step=0.05)
+    d = b.to_numpy()
+    amp = np.hypot(d["coeffs"][:, 1, 0], d["coeffs"][:, 2, 0])
+    i = int(np.argmax(amp))
+    assert abs(amp[i] - DUFFING_PEAK[1]) < 5e-3
+    assert abs(d["omega"][i] - DUFFING_PEAK[0]) < 5e-3
+    # Hardening: a fold beyond the peak and an unstable middle branch between the folds.
+    tp = b.turning_points()
+    assert len(tp) == 2 and tp[0] > DUFFING_PEAK[0] > tp[1]
+    assert (~d["stable"]).any()
+    assert set(d["label"][d["label"] != ""]) == {"fold"}
+
+
+# ----------------------------------------------------------------------------- dead zone
+@pytest.mark.parametrize("amp, k_eq", [(2.0, 0.391002), (3.0, 0.583583)])
+def test_dead_zone_describing_function(amp, k_eq):
+    hb = hj.HarmonicBalance(1, 8192)
+    x = amp * np.cos(hb.sample_phases())
+    first = np.asarray(hb.analysis() @ hj.backlash(jnp.asarray(x)))
+    assert abs(first[1] / amp - k_eq) < 2e-6
+    # Closed form, b = 1.
+    a = 1.0 / amp
+    assert abs(1 - 2 / np.pi * (np.arcsin(a) + a * np.sqrt(1 - a * a)) - k_eq) < 1e-6
+
+
+# ----------------------------------------------------------------------------- Mathieu
+@pytest.fixture(scope="module")
+def mathieu_trace():
+    hb = hj.HarmonicBalance(1, 8)
+    zeros = jnp.zeros((3, 1))
+
+    @jax.jit
+    def trace(delta):
+        mono = hj.monodromy(hj.Mathieu(delta, 0.1), hb, zeros, 1.0, 512)
+        return jnp.trace(mono)
+
+    return lambda d: float(trace(jnp.asarray(d)))
+
+
+@pytest.mark.parametrize(
+    "expect, bracket, sign",
+    [
+        (-0.004978, (-0.02, 0.05), 2.0),
+        (0.198781, (0.15, 0.25), -2.0),
+        (0.298719, (0.25, 0.35), -2.0),
+        (0.999167, (0.99, 1.0016), 2.0),
+        (1.004145, (1.0016, 1.01), 2.0),
+    ],
+)
+def test_mathieu_transition_curves(mathieu_trace, expect, bracket, sign):
+    delta = scipy.optimize.brentq(lambda d: mathieu_trace(d) - sign, *bracket, xtol=1e-12)
+    assert abs(delta - expect) < 2e-6
+
+
+def test_floquet_on_the_mathieu_tongue_is_unstable():
+    hb = hj.HarmonicBalance(1, 8)
+    inside = hj.floquet(hj.Mathieu(0.25, 0.1), hb, jnp.zeros((3, 1)), 1.0)
+    outside = hj.floquet(hj.Mathieu(0.5, 0.1), hb, jnp.zeros((3, 1)), 1.0)
+    assert not bool(inside.stable) and float(inside.multipliers[0].real) < -1
+    assert bool(outside.stable)  # undamped: on the unit circle
+    assert np.allclose(np.abs(outside.multipliers), 1.0, atol=1e-8)
+
+
+# ----------------------------------------------------------------------------- gear pair
+@pytest.fixture(scope="module")
+def baseline_branch():
+    return hj.continuation(hj.preset("ch3-baseline"), 0.2, 2.5, harmonics=16)
+
+
+def test_baseline_branch_structure(baseline_branch):
+    b = baseline_branch
+    assert b.result == hj.RESULTS.successful
+    d = b.to_numpy()
+    assert d["omega"][0] == pytest.approx(0.2) and d["omega"][-1] >= 2.5
+    # Linear at low Ω: in contact, the mean is the static deflection 1 + T̃p(1+η).
+    assert d["mean"][0] == pytest.approx(1 + 0.1 * 1.75, abs=2e-3)
+    assert d["xmin"][0] > 1
+    # Softening (single-sided impact) then hardening (double-sided): four folds.
+    tp = b.turning_points()
+    assert len(tp) == 4
+    assert tp[0] > tp[1] < tp[2] > tp[3]
+    i = int(np.argmax(d["rms"]))
+    assert d["xmin"][i] < -1 < 1 < d["xmax"][i]  # double-sided impact at the peak
+    # Stability changes are labelled; the folds are labelled as folds.
+    labels = [lab for _, lab, _ in b.bifurcations()]
+    assert labels.count("fold") >= 4 and "period-doubling" in labels
+    # Every accepted point really solves the harmonic balance.
+    hb = b.hb
+    res = jax.vmap(lambda c, w: jnp.max(jnp.abs(hb.residual(hj.preset("ch3-baseline"), c, w))))(
+        b.coeffs[: len(b)], b.omega[: len(b)]
+    )
+    assert float(jnp.max(res)) < 1e-8
+
+
+def test_text_turning_points_are_reported_not_matched(baseline_branch):
+    """Section 3.4.1 states 0.8064 / 0.7116 / 0.8439; see the README for why ours differ."""
+    tp = baseline_branch.turning_points()
+    text = [0.8064, 0.7116, 0.8439]
+    # Our peak fold is within 1 % of the text's peak frequency; the impact-onset folds are not.
+    assert abs(tp[2] - text[2]) / text[2] < 0.01
+    assert abs(tp[0] - text[0]) > 0.1
+
+
+def test_autodiff_jacobian_matches_finite_differences(baseline_branch):
+    p = hj.preset("ch3-baseline")
+    b = baseline_branch
+    i = int(np.argmax(np.asarray(b.rms[: len(b)])))
+    hb, c, w = b.hb, b.coeffs[i], b.omega[i]
+    fn = lambda x: hb.residual(p, x, w)
+    jac = np.asarray(jax.jacfwd(fn)(c)).reshape(hb.ncoeff, hb.ncoeff)
+    fd = finite_difference_jacobian(fn, np.asarray(c)).reshape(hb.ncoeff, hb.ncoeff)
+    assert np.allclose(jac, fd, atol=1e-6 * np.max(np.abs(jac)))
+    dw = jax.grad(lambda om: hb.residual(p, c, om)[1, 0])(w)
+    fdw = (hb.residual(p, c, w + 1e-6)[1, 0] - hb.residual(p, c, w - 1e-6)[1, 0]) / 2e-6
+    assert abs(float(dw) - float(fdw)) < 1e-5 * max(1.0, abs(float(dw)))
+
+
+def test_harmonic_count_convergence(baseline_branch):
+    b8 = hj.continuation(hj.preset("ch3-baseline"), 0.2, 2.5, harmonics=8)
+    b32 = hj.continuation(hj.preset("ch3-baseline"), 0.3, 1.0, harmonics=32)
+    peaks = [float(np.max(np.asarray(b.rms[: len(b)]))) for b in (b8, baseline_branch, b32)]
+    tps = [np.array(b.turning_points()[:4]) for b in (b8, baseline_branch, b32)]
+    assert abs(peaks[1] - peaks[2]) < abs(peaks[0] - peaks[2]) + 1e-4
+    assert abs(peaks[1] - peaks[2]) / peaks[2] < 2e-3
+    assert np.max(np.abs(tps[1] - tps[2])) < 5e-3
+
+
+def test_physical_conversion_table_3_2():
+    p = hj.preset("table-3.2")
+    s = p.scales
+    assert float(s.omega_n) == pytest.approx(4635.3, abs=0.1)  # the text states 4893
+    assert float(p.eta) == pytest.approx(6.946, abs=1e-3)  # Table 3.1 uses 0.75
+    assert float(p.zeta) == pytest.approx(0.03)
+    # With the text's ωn, Ω in [0.2, 2.5] is 155.7-1946.8 Hz (the text: 154-1947 Hz).
+    text = hj.DimensionalScales(4893.0, 20e-6)
+    assert float(text.omega_to_hz(2.5)) == pytest.approx(1946.8, abs=0.1)
+    assert float(s.x_to_um(10.0)) == pytest.approx(200.0)
+    assert float(s.hz_to_omega(s.omega_to_hz(0.7))) == pytest.approx(0.7)
+
+
+def test_from_physical_round_trip():
+    ip, ig, lp, lg, k, b = 0.03, 0.08, 0.026, 0.1119, 1.2e8, 20e-6
+    p = hj.TorsionalGearPair.from_physical(Ip=ip, Ig=ig, lam_pd=lp, lam_gd=lg, k_d=k, c_d=300.0, Tp=5.0, backlash=b)
+    me = 1 / (lp**2 / ip + lg**2 / ig)
+    wn = np.sqrt(k / me)
+    assert float(p.scales.omega_n) == pytest.approx(wn)
+    # The dimensionless static deflection matches the physical one: x = F/k with the mesh force
+    # F = me (λp Tp/Ip + λg Tg/Ig).
+    tg = lg / lp * 5.0
+    x_phys = me * (lp * 5.0 / ip + lg * tg / ig) / k
+    assert float(p.reference_state()[0]) - 1 == pytest.approx(x_phys / b, rel=1e-10)
