@@ -1,0 +1,100 @@
+"""Bad input is refused with the field, the value and what was expected; failures are reported."""
+
+import numpy as np
+import pytest
+
+import hypoidjax as hj
+from hypoidjax.io.config import model_from_dict
+from hypoidjax.presets import baseline_pair
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        (dict(zeta=-0.1), "zeta"),
+        (dict(zeta=float("nan")), "zeta"),
+        (dict(eta=0.0), "eta"),
+        (dict(eta=-1.0), "eta"),
+        (dict(Tp=float("inf")), "Tp"),
+        (dict(rk=0.0), "rk"),
+        (dict(rp=-1.0), "rp"),
+    ],
+)
+def test_model_refuses_bad_values(kw, field):
+    with pytest.raises(ValueError, match=rf"TorsionalGearPair\({field}=\.\.\.\)` got .*expected"):
+        baseline_pair(**kw)
+
+
+def test_fourier_series_refuses_non_finite_and_even_length():
+    with pytest.raises(ValueError, match="FourierSeries"):
+        hj.FourierSeries([1.0, np.nan, 0.0])
+    with pytest.raises(ValueError, match="odd length"):
+        hj.FourierSeries([1.0, 0.1])
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        (dict(Ip=0.0), "Ip"),
+        (dict(Ig=-0.08), "Ig"),
+        (dict(backlash=0.0), "backlash"),
+        (dict(backlash=-1e-6), "backlash"),
+        (dict(c_d=-5.0), "c_d"),
+    ],
+)
+def test_physical_constructor_refuses_bad_values(kw, field):
+    base = dict(Ip=0.03, Ig=0.08, lam_pd=0.026, lam_gd=0.1119, k_d=1.2e8, c_d=300.0, Tp=0.5, backlash=20e-6)
+    with pytest.raises(ValueError, match=rf"\({field}"):
+        hj.TorsionalGearPair.from_physical(**{**base, **kw})
+
+
+def test_harmonic_balance_refusals():
+    with pytest.raises(ValueError, match=r"n_harmonics=\.\.\.\)` got 0; expected an integer >= 1"):
+        hj.HarmonicBalance(0)
+    with pytest.raises(ValueError, match=r"n_samples=\.\.\.\)` got 16; expected an integer > 2 R = 16"):
+        hj.HarmonicBalance(8, 16)
+    with pytest.raises(ValueError, match=r"subharmonic=\.\.\.\)` got 0"):
+        hj.HarmonicBalance(4, 64, 0)
+    with pytest.raises(ValueError, match="n_harmonics"):
+        hj.HarmonicBalance(2.5)
+
+
+@pytest.mark.parametrize("lo, hi", [(1.0, 1.0), (2.0, 1.0), (0.0, 1.0), (-1.0, 1.0), (0.2, float("nan"))])
+def test_continuation_refuses_bad_ranges(lo, hi):
+    with pytest.raises(ValueError, match="omega_min"):
+        hj.continuation(hj.Duffing(), lo, hi, harmonics=1)
+
+
+def test_unknown_preset_lists_known_names():
+    with pytest.raises(ValueError, match="unknown preset 'ch9'.*ch3-baseline.*ch4-load-0.3"):
+        hj.preset("ch9")
+
+
+@pytest.mark.parametrize(
+    "cfg, key",
+    [
+        ({"model": {"Tq": 1.0}}, "model.Tq"),
+        ({"model": {"te": [0.0, 1.0]}}, "model.te"),
+        ({"model": {"zeta": "big"}}, "model.zeta"),
+        ({"preset": "nope"}, "preset"),
+        ({"solverr": {}}, "solverr"),
+        ({"physical": {"Ip": 1.0}, "preset": "ch3-baseline"}, "physical"),
+    ],
+)
+def test_config_refusals_name_the_key_path(cfg, key):
+    with pytest.raises(ValueError, match=rf"config key '{key}'"):
+        model_from_dict(cfg)
+
+
+def test_failed_corrector_ends_branch_with_code_and_keeps_points():
+    # One Newton step and a minimum step equal to the start step: the corrector cannot
+    # follow the Duffing fold, so the branch must end with a failure code, not fake points.
+    b = hj.continuation(
+        hj.Duffing(), 0.5, 2.0, harmonics=1, samples=16, newton_steps=1, step=0.05, min_step=0.05, max_step=0.05
+    )
+    assert b.result == hj.RESULTS.continuation_step_too_small
+    n = len(b)
+    assert n >= 1 and bool(b.converged[:n].all()) and not bool(b.valid[n:].any())
+    hb = b.hb
+    for i in range(n):
+        assert float(np.max(np.abs(hb.residual(hj.Duffing(), b.coeffs[i], b.omega[i])))) < 1e-8
