@@ -56,6 +56,13 @@ from ._solvers.integrate import (
     scipy_reference as scipy_reference,
     steady_state as steady_state,
 )
+from ._workflows.sweeps import (
+    SweepResult as SweepResult,
+    bifurcation_diagram as bifurcation_diagram,
+    class_changes as class_changes,
+    frequency_grid as frequency_grid,
+    sequential_sweep as sequential_sweep,
+)
 
 # --- components I (issue 4) ---
 from ._components.beam import (
@@ -75,6 +82,18 @@ from ._components.shaft import (
     ShaftBearingAssembly as ShaftBearingAssembly,
     shaft_assembly_example as shaft_assembly_example,
 )
+from ._components.mesh import MeshFlank as MeshFlank, MeshModel as MeshModel
+from ._components.mesh_synthesis import (
+    ContactData as ContactData,
+    MeshFrames as MeshFrames,
+    flank_from_contact as flank_from_contact,
+    load_contact_data as load_contact_data,
+    mesh_from_contact_file as mesh_from_contact_file,
+    save_contact_data as save_contact_data,
+    spiral_bevel_mesh as spiral_bevel_mesh,
+    synthesise as synthesise_contact,
+)
+from ._components.reduction import reduce_to_torsional as reduce_to_torsional
 
 # --- components II (issue 5) ---
 
