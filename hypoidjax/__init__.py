@@ -96,4 +96,36 @@ from .presets import PRESETS as PRESETS, preset as preset, preset_names as prese
 try:
     __version__ = importlib.metadata.version("hypoidjax")
 except importlib.metadata.PackageNotFoundError:  # running from a source tree
+from ._components.modal_id import (
+    Identification as Identification,
+    ModalModel as ModalModel,
+    efrf_sdof as efrf_sdof,
+    frf_error as frf_error,
+    identify_modes as identify_modes,
+    lsfd_residues as lsfd_residues,
+    receptance as receptance,
+    umpa_first_order as umpa_first_order,
+)
+from ._components.housing import (
+    HousingSubstructure as HousingSubstructure,
+    couple_direct as couple_direct,
+    couple_modal as couple_modal,
+    coupling_transform as coupling_transform,
+    modified_mode_shapes as modified_mode_shapes,
+    rigid_body_interpolation as rigid_body_interpolation,
+    rigid_body_matrix as rigid_body_matrix,
+    table_6_2_example as table_6_2_example,
+    table_6_2_matrices as table_6_2_matrices,
+)
+from ._components.craig_bampton import (
+    CraigBamptonModel as CraigBamptonModel,
+    craig_bampton as craig_bampton,
+)
+from ._components.propshaft import (
+    PINION_FROM_SHAFT as PINION_FROM_SHAFT,
+    Propshaft as Propshaft,
+    UniversalJoint as UniversalJoint,
+    shaft_interface_to_pinion as shaft_interface_to_pinion,
+    table_7_1_propshaft as table_7_1_propshaft,
+)
     __version__ = "0.1.0"
