@@ -56,6 +56,13 @@ from ._solvers.integrate import (
     scipy_reference as scipy_reference,
     steady_state as steady_state,
 )
+from ._workflows.sweeps import (
+    SweepResult as SweepResult,
+    bifurcation_diagram as bifurcation_diagram,
+    class_changes as class_changes,
+    frequency_grid as frequency_grid,
+    sequential_sweep as sequential_sweep,
+)
 
 # --- components I (issue 4) ---
 from ._components.beam import (

@@ -55,8 +55,8 @@ def detect_period(
 ) -> Int[Array, ""]:
     """Smallest period ν in ``1 .. max_period`` of a stroboscopic sequence, else `APERIODIC` (0).
 
-    ν is accepted when ``|P_{k+ν} - P_k| <= atol + rtol · spread`` for every sample ``k`` of
-    the last ``n - max_period`` ones (``spread`` = the largest range of any state component,
+    ν is accepted when ``|P_{k+ν} - P_k| <= atol + rtol · scale`` for every sample ``k`` of
+    the last ``n - max_period`` ones (``scale`` = the largest ``|P|`` of any state component,
     so the test is scale-free). `max_period` is reduced to ``n // 2`` when the record is short
     so that every ν is checked over at least ``n/2`` returns. A motion that has not settled
     (still drifting at that tolerance), quasi-periodic or chaotic motion, and a period above
@@ -67,8 +67,7 @@ def detect_period(
     pmax = min(max_period, n // 2)
     if pmax < 1:
         raise ValueError(f"`detect_period(strobe=...)` needs at least 2 samples; got {n}.")
-    spread = jnp.max(jnp.max(strobe, axis=0) - jnp.min(strobe, axis=0))
-    tol = atol + rtol * spread
+    tol = atol + rtol * jnp.max(jnp.abs(strobe))
     m = n - pmax  # same window for every candidate period
     errs = jnp.stack(
         [jnp.max(jnp.abs(strobe[n - m :] - strobe[n - m - p : n - p])) for p in range(1, pmax + 1)]
@@ -90,8 +89,8 @@ def impact_class(x: Float[Array, " n"], half_backlash=1.0) -> Int[Array, ""]:
     With ``b`` = `half_backlash` (1 in the dimensionless model): drive-flank contact is
     ``x > b``, coast-flank contact ``x < -b``, tooth separation ``|x| <= b``.
 
-    - 0 `none`: one flank in contact throughout (never separates);
-    - 1 `single`: separates but never reaches the other flank;
+    - 0 `none`: one flank in contact throughout (never separates), or no contact at all;
+    - 1 `single`: one flank contacted, separating from it, never reaching the other flank;
     - 2 `double`: both flanks are contacted.
 
     Classified from the samples given: an excursion shorter than the sample spacing can be
@@ -100,7 +99,7 @@ def impact_class(x: Float[Array, " n"], half_backlash=1.0) -> Int[Array, ""]:
     drive = jnp.any(x > half_backlash)
     coast = jnp.any(x < -half_backlash)
     free = jnp.any(jnp.abs(x) <= half_backlash)
-    return jnp.where(drive & coast, 2, jnp.where(free, 1, 0))
+    return jnp.where(drive & coast, 2, jnp.where(free & (drive | coast), 1, 0)).astype(int)
 
 
 def spectrum(

@@ -185,7 +185,7 @@ def steady_state(
         system,
         jnp.asarray(omega, float),
         y0,
-        n_transient,
+        jnp.asarray(n_transient, float),  # traced: no recompilation per transient length
         n_record,
         samples_per_period,
         rtol,
