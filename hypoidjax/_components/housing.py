@@ -189,12 +189,12 @@ class HousingSubstructure(eqx.Module):
 # Coupling.
 
 
-def _link(n1, n2, dofs1, dofs2, k_link, where):
+def _link(n1, n2, dofs1, dofs2, k_link, where, names=("dofs1", "dofs2")):
     """Incidence ``D`` (m × (n1+n2)) with ``D x = x1[dofs1] - x2[dofs2]``."""
     dofs1, dofs2 = np.asarray(dofs1, int), np.asarray(dofs2, int)
     if dofs1.shape != dofs2.shape or dofs1.ndim != 1:
-        raise _bad(where, "dofs2", dofs2.tolist(), f"as many DOFs as dofs1 ({dofs1.size})")
-    for name, d, n in (("dofs1", dofs1, n1), ("dofs2", dofs2, n2)):
+        raise _bad(where, names[1], dofs2.tolist(), f"as many DOFs as {names[0]} ({dofs1.size})")
+    for name, d, n in ((names[0], dofs1, n1), (names[1], dofs2, n2)):
         if d.size and (d.min() < 0 or d.max() >= n):
             raise _bad(where, name, d.tolist(), f"DOF indices in [0, {n})")
     m = dofs1.size
@@ -246,7 +246,7 @@ def couple_modal(sys1, dofs1, housing: HousingSubstructure, housing_dofs, k_link
     **Returns:** ``(M, C, K)`` of size ``n1 + n_modes``.
     """
     n1 = sys1[0].shape[0]
-    D = _link(n1, housing.n_dof, dofs1, housing_dofs, k_link, "couple_modal")
+    D = _link(n1, housing.n_dof, dofs1, housing_dofs, k_link, "couple_modal", ("dofs1", "housing_dofs"))
     T = _blockdiag(jnp.eye(n1), housing.shapes)
     Dq = D @ T
     Mr, Cr, Kr = housing.modal_matrices()
