@@ -307,8 +307,12 @@ def kxx_over_angle(bearing: RollingBearing, axial_load, radial_load=0.0, angle_m
     """
     d, _ = bearing.operating_point(axial_load, radial_load)
     phi = jnp.linspace(0.0, jnp.deg2rad(angle_max_deg), n_samples)
-    k = jax.vmap(lambda p: bearing.stiffness(d, p)[0, 0])(phi)
-    return np.rad2deg(np.asarray(phi)), np.asarray(k), d
+    return np.rad2deg(np.asarray(phi)), np.asarray(_kxx(bearing, d, phi)), d
+
+
+@eqx.filter_jit
+def _kxx(bearing, d, phi):
+    return jax.vmap(lambda p: bearing.stiffness(d, p)[0, 0])(phi)
 
 
 def calibrate_to_band(number: int = 1, k_min=2510e6, k_max=2550e6, *, angle_max_deg=30.0,

@@ -139,7 +139,12 @@ class ShaftBearingAssembly(eqx.Module):
         b = self.bearings[bearing]
         period = 2 * np.pi / (b.n_elements * float(b.cage_speed_ratio()))
         phi = jnp.linspace(0.0, period, n_samples)
-        return phi, jax.vmap(lambda p: self.support_stiffness(self.cage_angles(p)))(phi)
+        return phi, _over_pass(self, phi)
+
+
+@eqx.filter_jit
+def _over_pass(assembly, phi):
+    return jax.vmap(lambda p: assembly.support_stiffness(assembly.cage_angles(p)))(phi)
 
 
 # ---------------------------------------------------------------------------- presets
