@@ -104,21 +104,22 @@ def craig_bampton(
     if n_modes > len(i):
         raise ValueError(f"`{w}(n_modes=...)` got {n_modes}; expected an integer <= {len(i)} (interior DOFs).")
     bi, ii = np.asarray(b), np.asarray(i)
-    Kii, Kib = K[np.ix_(ii, ii)], K[np.ix_(ii, bi)]
-    w2, phi = generalised_eigh(Kii, M[np.ix_(ii, ii)])
-    phi, w2 = phi[:, :n_modes], w2[:n_modes]
-    static = -jnp.linalg.solve(Kii, Kib)  # constraint modes (eq 7.3)
     nb = len(b)
-    Psi = jnp.zeros((n, nb + n_modes))
-    Psi = Psi.at[bi, jnp.arange(nb)].set(1.0)
-    Psi = Psi.at[ii[:, None], jnp.arange(nb)[None, :]].set(static)
-    Psi = Psi.at[ii[:, None], nb + jnp.arange(n_modes)[None, :]].set(phi)
-    omega = jnp.sqrt(jnp.clip(w2, 0.0))
-    Mr, Kr = Psi.T @ M @ Psi, Psi.T @ K @ Psi
-    Cr = jnp.zeros_like(Mr) if C is None else Psi.T @ _arr(C) @ Psi
+    # Partitioned order [b, i]; Ψ is built there and its rows put back in the original order.
+    perm = np.concatenate([bi, ii])
+    Kp, Mp = K[np.ix_(perm, perm)], M[np.ix_(perm, perm)]
+    Kii, Kib = Kp[nb:, nb:], Kp[nb:, :nb]
+    w2, phi = generalised_eigh(Kii, Mp[nb:, nb:])
+    static = -jnp.linalg.solve(Kii, Kib)  # constraint modes (eq 7.3)
+    top = jnp.concatenate([jnp.eye(nb), jnp.zeros((nb, n_modes))], axis=1)
+    Psi_p = jnp.concatenate([top, jnp.concatenate([static, phi[:, :n_modes]], axis=1)], axis=0)
+    omega = jnp.sqrt(jnp.clip(w2[:n_modes], 0.0))
+    Mr, Kr = Psi_p.T @ Mp @ Psi_p, Psi_p.T @ Kp @ Psi_p
+    Cr = jnp.zeros_like(Mr) if C is None else Psi_p.T @ _arr(C)[np.ix_(perm, perm)] @ Psi_p
     if zeta is not None:
         z = jnp.broadcast_to(_arr(zeta), (n_modes,))
         check_nonnegative(w, "zeta", z)
-        Cr = Cr.at[nb + jnp.arange(n_modes), nb + jnp.arange(n_modes)].add(2 * z * omega)
+        Cr = Cr + jnp.diag(jnp.concatenate([jnp.zeros(nb), 2 * z * omega]))
+    Psi = Psi_p[np.argsort(perm)]
     sym = lambda a: 0.5 * (a + a.T)
     return CraigBamptonModel(sym(Mr), sym(Cr), sym(Kr), Psi, omega, tuple(b), tuple(i))
