@@ -236,3 +236,33 @@ def test_from_physical_round_trip():
     tg = lg / lp * 5.0
     x_phys = me * (lp * 5.0 / ip + lg * tg / ig) / k
     assert float(p.reference_state()[0]) - 1 == pytest.approx(x_phys / b, rel=1e-10)
+
+
+def test_structured_jacobian_equals_autodiff_of_residual(baseline_branch):
+    p = hj.preset("ch3-baseline")
+    b = baseline_branch
+    hb = b.hb
+    for i in (5, int(np.argmax(np.asarray(b.rms[: len(b)]))), len(b) - 3):
+        c, w = b.coeffs[i], b.omega[i]
+        jx, jw = hb.jacobian(p, c, w)
+        ref = jax.jacfwd(lambda x: hb.residual(p, x, w).ravel())(c).reshape(jx.shape)
+        refw = jax.jacfwd(lambda om: hb.residual(p, c, om).ravel())(w)
+        assert np.allclose(jx, ref, atol=1e-10 * float(jnp.max(jnp.abs(ref))))
+        assert np.allclose(jw, refw, atol=1e-10 * float(jnp.max(jnp.abs(refw))))
+    # and on a 2-DOF system
+    sys2 = two_dof_linear()
+    hb2 = hj.HarmonicBalance(3, 16)
+    c2 = jnp.asarray(np.random.default_rng(1).normal(size=(7, 2)))
+    jx, _ = hb2.jacobian(sys2, c2, 0.7)
+    ref = jax.jacfwd(lambda x: hb2.residual(sys2, x, 0.7).ravel())(c2).reshape(jx.shape)
+    assert np.allclose(jx, ref, atol=1e-12)
+
+
+def test_expm_batch_matches_scipy_pade():
+    from hypoidjax._solvers.floquet import expm_batch
+
+    a = jnp.asarray(np.random.default_rng(2).normal(size=(6, 4, 4))) * jnp.asarray([0.01, 0.1, 1, 3, 10, 30])[:, None, None]
+    ref = jax.vmap(jax.scipy.linalg.expm)(a)
+    for k in range(6):
+        got = expm_batch(a[k : k + 1])[0]
+        assert np.allclose(got, ref[k], rtol=1e-11, atol=1e-12 * float(jnp.max(jnp.abs(ref[k]))))

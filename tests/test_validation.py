@@ -98,3 +98,11 @@ def test_failed_corrector_ends_branch_with_code_and_keeps_points():
     hb = b.hb
     for i in range(n):
         assert float(np.max(np.abs(hb.residual(hj.Duffing(), b.coeffs[i], b.omega[i])))) < 1e-8
+
+
+def test_start_failure_is_reported_with_no_points():
+    # A start guess with NaNs cannot converge: no point may be reported.
+    start = np.full((3, 1), np.nan)
+    b = hj.continuation(hj.Duffing(), 0.5, 2.0, harmonics=1, samples=16, start=start)
+    assert b.result == hj.RESULTS.start_failed
+    assert len(b) == 0 and not bool(b.valid.any())

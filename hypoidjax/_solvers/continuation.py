@@ -3,7 +3,7 @@
 The unknowns ``u = (X, Ω)`` (harmonic coefficients and frequency) follow the solution curve
 ``R(X, Ω) = 0``. Each step predicts along the unit tangent ``τ`` (the null vector of
 ``[∂R/∂X, ∂R/∂Ω]``, oriented by ``τ_prev · τ > 0``), ``u_pred = u + h τ``, and corrects with
-Newton (optimistix) on the augmented system ``R(u) = 0, τ · (u - u_pred) = 0``. The step
+a bordered Newton on the augmented system ``R(u) = 0, τ · (u - u_pred) = 0``. The step
 ``h`` grows after easy corrections, shrinks after hard ones, and halves after a failure;
 below `min_step` the branch ends with a result code, keeping every converged point. Folds
 (turning points) are where ``dΩ/ds`` changes sign. Every accepted point gets its Floquet
@@ -14,7 +14,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, Bool, Complex, Float, Int
 
 from .._fourier import basis
@@ -122,33 +121,58 @@ class _Options(eqx.Module):
     cos_max_turn: Array
 
 
-def _augment(hb, system, shape):
-    def residual(u):
-        x = u[:-1].reshape(shape)
-        return hb.residual(system, x, u[-1]).ravel()
-
-    return residual
-
-
-def _tangent(residual, u, t_prev):
-    jac = jax.jacfwd(residual)(u)
-    a = jnp.concatenate([jac, t_prev[None, :]], axis=0)
-    rhs = jnp.zeros(u.shape[0]).at[-1].set(1.0)
+def _tangent(jx, jw, t_prev):
+    """Unit null vector of ``[∂R/∂X, ∂R/∂Ω]`` bordered by the previous tangent."""
+    a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), t_prev[None, :]], axis=0)
+    rhs = jnp.zeros(a.shape[0]).at[-1].set(1.0)
     t = jnp.linalg.solve(a, rhs)
     return t / jnp.linalg.norm(t)
 
 
+def _bordered_newton(system, hb, shape, u_pred, tau, tol, max_steps):
+    """Newton on ``R(u) = 0, τ·(u - u_pred) = 0`` with the structured AFT Jacobian.
+
+    Returns ``(u, iterations, converged, ∂R/∂X, ∂R/∂Ω)`` with the Jacobian at the final `u`
+    (for the tangent); converged means the final residual max-norm is below `tol`.
+    """
+
+    def split(u):
+        return u[:-1].reshape(shape), u[-1]
+
+    def cond(c):
+        _, k, done = c
+        return (k < max_steps) & ~done
+
+    def body(c):
+        u, k, _ = c
+        x, w = split(u)
+        r = hb.residual(system, x, w).ravel()
+        jx, jw = hb.jacobian(system, x, w)
+        a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), tau[None, :]], axis=0)
+        g = jnp.concatenate([r, jnp.dot(tau, u - u_pred)[None]])
+        du = -jnp.linalg.solve(a, g)
+        u_new = u + du
+        small = jnp.max(jnp.abs(du)) < 1e-9 * (1 + jnp.max(jnp.abs(u_new)))
+        return u_new, k + 1, small | (jnp.max(jnp.abs(r)) < 0.01 * tol)
+
+    u, k, _ = jax.lax.while_loop(cond, body, (u_pred, jnp.asarray(0), jnp.asarray(False)))
+    x, w = split(u)
+    rnorm = jnp.max(jnp.abs(hb.residual(system, x, w)))
+    jx, jw = hb.jacobian(system, x, w)
+    ok = jnp.isfinite(rnorm) & (rnorm < tol) & jnp.all(jnp.isfinite(u))
+    return u, k, ok, jx, jw
+
+
 @eqx.filter_jit
 def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts: _Options):
+    """The compiled loop. Point 0 is solved by the same bordered Newton with the border
+    ``τ = ±e_Ω`` (which pins Ω = `omega_start`), so one traced corrector serves every point."""
     shape = x0.shape
     ndof = shape[1]
     nu = x0.size + 1
     p = opts.max_points
-    residual = _augment(hb, system, shape)
-
-    start = solve_hbm(system, omega_start, hb, x0, damped_fallback=opts.damped_start)
-    u0 = jnp.concatenate([start.coeffs.ravel(), start.omega[None]])
-    t0 = _tangent(residual, u0, jnp.zeros(nu).at[-1].set(direction))
+    if opts.damped_start:
+        x0 = solve_hbm(system, omega_start, hb, x0, atol=0.1 * opts.tol).coeffs
 
     def multipliers(u):
         if not opts.stability:
@@ -157,47 +181,27 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
         return sorted_multipliers(mono)
 
     bufs = dict(
-        u=jnp.zeros((p, nu)).at[0].set(u0),
-        mu=jnp.zeros((p, 2 * ndof), complex).at[0].set(multipliers(u0)),
-        it=jnp.zeros(p, int).at[0].set(start.iterations),
-        ds=jnp.zeros(p).at[0].set(t0[-1]),
+        u=jnp.zeros((p, nu)),
+        mu=jnp.zeros((p, 2 * ndof), complex),
+        it=jnp.zeros(p, int),
+        ds=jnp.zeros(p),
     )
-    started = start.result == RESULTS.successful
-    init = (
-        jnp.asarray(1),
-        u0,
-        t0,
-        opts.step,
-        ~started,
-        RESULTS.where(started, RESULTS.successful, RESULTS.start_failed),
-        bufs,
-    )
-
-    def corrector_fn(u, args):
-        u_pred, tau = args
-        return jnp.concatenate([residual(u), jnp.dot(tau, u - u_pred)[None]])
-
-    solver = optx.Newton(rtol=1e-12, atol=0.1 * opts.tol)
+    u_start = jnp.concatenate([x0.ravel(), omega_start[None]])
+    e_omega = jnp.zeros(nu).at[-1].set(direction)
+    init = (jnp.asarray(0), u_start, e_omega, jnp.zeros(()), jnp.asarray(False), RESULTS.successful, bufs)
 
     def cond(state):
         return ~state[4]
 
     def body(state):
         i, u, tau, h, _, result, bufs = state
+        first = i == 0
         u_pred = u + h * tau
-        sol = optx.root_find(
-            corrector_fn, solver, u_pred, (u_pred, tau), max_steps=opts.newton_steps, throw=False
+        u_new, iters, converged, jx, jw = _bordered_newton(
+            system, hb, shape, u_pred, tau, opts.tol, jnp.where(first, jnp.maximum(30, opts.newton_steps), opts.newton_steps)
         )
-        u_new = sol.value
-        rnorm = jnp.max(jnp.abs(residual(u_new)))
-        tau_new = _tangent(residual, u_new, tau)
-        ok = (
-            (sol.result == optx.RESULTS.successful)
-            & jnp.isfinite(rnorm)
-            & (rnorm < opts.tol)
-            & (jnp.dot(tau_new, tau) > opts.cos_max_turn)
-        )
-        iters = sol.stats["num_steps"]
+        tau_new = _tangent(jx, jw, tau)
+        ok = converged & (first | (jnp.dot(tau_new, tau) > opts.cos_max_turn))
 
         def accept(_):
             new_bufs = dict(
@@ -207,9 +211,9 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
                 ds=bufs["ds"].at[i].set(tau_new[-1]),
             )
             grow = jnp.where(iters <= 3, 1.6, jnp.where(iters >= 7, 0.6, 1.0))
-            h_new = jnp.clip(h * grow, opts.min_step, opts.max_step)
+            h_new = jnp.where(first, opts.step, jnp.clip(h * grow, opts.min_step, opts.max_step))
             w = u_new[-1]
-            left = (w > omega_max) | (w < omega_min)
+            left = ~first & ((w > omega_max) | (w < omega_min))
             full = i + 1 >= p
             done = left | full
             res = RESULTS.where(full & ~left, RESULTS.max_branch_points, RESULTS.successful)
@@ -217,14 +221,17 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
 
         def reject(_):
             h_new = 0.5 * h
-            done = h_new < opts.min_step
-            res = RESULTS.where(done, RESULTS.continuation_step_too_small, RESULTS.successful)
+            done = first | (h_new < opts.min_step)
+            res = RESULTS.where(
+                first,
+                RESULTS.start_failed,
+                RESULTS.where(done, RESULTS.continuation_step_too_small, RESULTS.successful),
+            )
             return i, u, tau, h_new, done, res, bufs
 
         return jax.lax.cond(ok, accept, reject, None)
 
     n, _, _, _, _, result, bufs = jax.lax.while_loop(cond, body, init)
-    n = jnp.where(started, n, 0)
     return n, result, bufs
 
 
@@ -315,8 +322,9 @@ def continuation(
     - `stability`, `floquet_steps`, `stable_tol`: Floquet multipliers at every point.
     - `max_turn_deg`: steps turning the tangent by more than this are retried smaller
       (guards against branch jumping).
-    - `damped_start`: fall back to Levenberg-Marquardt if Newton fails at the start point
-      (costs compile time; the default linear start converges with plain Newton).
+    - `damped_start`: solve the start point with [`hypoidjax.solve_hbm`][] (optimistix Newton
+      with a Levenberg-Marquardt fallback) instead of plain Newton; costs compile time, and the
+      default linear start converges with plain Newton.
     - `dof`: the DOF whose mean/RMS/max/min are stored (the gear pair has one).
     - `throw`: raise if the branch did not end successfully (default: report `result`).
 

@@ -38,6 +38,24 @@ def _jacobian_matrix(system: AbstractSystem, t, q, v, omega):
     return jnp.concatenate([top, bottom], axis=0)
 
 
+def expm_batch(a, order: int = 12):
+    """Matrix exponentials of a stack ``(k, m, m)`` by scaling, Taylor(`order`), squaring.
+
+    One scaling for the whole stack (the largest 1-norm brought below 1/2), so the truncation
+    error is below ``0.5**13 / 13! ≈ 2e-14`` relative; much cheaper to compile than the
+    order-switching Padé of `jax.scipy.linalg.expm`, and as accurate for the small Magnus
+    exponents it is used for (tested against it).
+    """
+    norm = jnp.max(jnp.sum(jnp.abs(a), axis=-2))
+    s = jnp.clip(jnp.ceil(jnp.log2(jnp.maximum(norm, 1e-300) / 0.5)), 0, 60).astype(int)
+    b = a / (2.0**s)
+    eye = jnp.broadcast_to(jnp.eye(a.shape[-1]), a.shape)
+    out = eye
+    for k in range(order, 0, -1):  # Horner: I + B/1 (I + B/2 (I + ...))
+        out = eye + (b @ out) / k
+    return jax.lax.fori_loop(0, s, lambda _, x: x @ x, out)
+
+
 def _ordered_product(mats):
     """``mats[-1] @ ... @ mats[0]`` by pairwise reduction (log depth)."""
     n = mats.shape[0]
@@ -67,7 +85,7 @@ def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_step
     a1, a2 = a[:, 0], a[:, 1]
     comm = a1 @ a2 - a2 @ a1
     mag = 0.5 * h * (a1 + a2) - (np.sqrt(3.0) / 12.0) * h**2 * comm
-    props = jax.vmap(jax.scipy.linalg.expm)(mag)
+    props = expm_batch(mag)
     return _ordered_product(props)
 
 

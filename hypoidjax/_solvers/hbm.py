@@ -100,6 +100,31 @@ class HarmonicBalance(eqx.Module):
         f = jax.vmap(system.force, in_axes=(0, 0, 0, None))(t, q, v, omega)
         return self.analysis() @ (a @ system.mass_matrix().T - f)
 
+    def jacobian(self, system: AbstractSystem, coeffs, omega):
+        """Jacobian of the flattened residual: ``(∂R/∂X, ∂R/∂Ω)``, shapes ``(N, N)`` and ``(N,)``.
+
+        Structured AFT form, ``∂R/∂X = P (M ⊗ E'' - ∂F/∂q E - ∂F/∂q' E')`` with the per-sample
+        force Jacobians from autodiff (``2 ndof`` forward passes instead of ``N``), equal to
+        ``jax.jacfwd`` of the residual to rounding (tested). ``∂R/∂Ω`` is one JVP.
+        """
+        e = self.synthesis()
+        d = jnp.asarray(derivative_matrix(self.n_harmonics))
+        w = self.fundamental(omega)
+        t, q, v, _ = self.states(coeffs, omega)
+        fq, fv = jax.vmap(jax.jacfwd(system.force, argnums=(1, 2)), in_axes=(0, 0, 0, None))(t, q, v, omega)
+        p = self.analysis()
+        e1 = w * (e @ d)
+        e2 = w**2 * (e @ (d @ d))
+        m = system.mass_matrix()
+        jx = (
+            jnp.einsum("rt,ts,ij->risj", p, e2, m)
+            - jnp.einsum("rt,tij,ts->risj", p, fq, e)
+            - jnp.einsum("rt,tij,ts->risj", p, fv, e1)
+        )
+        n = coeffs.size
+        _, jw = jax.jvp(lambda om: self.residual(system, coeffs, om), (omega,), (jnp.ones_like(omega),))
+        return jx.reshape(n, n), jw.ravel()
+
     def evaluate(self, coeffs, t):
         """``q(t)`` at arbitrary times for fundamental phase ``w t`` given as `t` (phases)."""
         return basis(jnp.asarray(t), self.n_harmonics) @ coeffs
@@ -142,6 +167,32 @@ class HBMSolution(eqx.Module):
     @property
     def converged(self):
         return self.result == RESULTS.successful
+
+
+def newton_fixed_omega(system, hb: HarmonicBalance, coeffs0, omega, *, tol: float = 1e-10, max_steps: int = 30):
+    """Plain Newton at fixed Ω with the structured AFT Jacobian; ``(coeffs, iterations, ok)``.
+
+    The light-weight solver used inside compiled loops (continuation start). `solve_hbm` is
+    the public fixed-Ω solver (optimistix, with a damped fallback and result codes).
+    """
+    shape = coeffs0.shape
+
+    def cond(c):
+        _, k, done = c
+        return (k < max_steps) & ~done
+
+    def body(c):
+        x, k, _ = c
+        r = hb.residual(system, x, omega).ravel()
+        jx, _ = hb.jacobian(system, x, omega)
+        dx = -jnp.linalg.solve(jx, r).reshape(shape)
+        x_new = x + dx
+        small = jnp.max(jnp.abs(dx)) < 1e-10 * (1 + jnp.max(jnp.abs(x_new)))
+        return x_new, k + 1, small | (jnp.max(jnp.abs(r)) < 0.01 * tol)
+
+    x, k, _ = jax.lax.while_loop(cond, body, (coeffs0, jnp.asarray(0), jnp.asarray(False)))
+    rnorm = jnp.max(jnp.abs(hb.residual(system, x, omega)))
+    return x, k, jnp.isfinite(rnorm) & (rnorm < tol)
 
 
 @eqx.filter_jit

@@ -117,12 +117,16 @@ def _steady_state(system, omega, y0, n_transient, n_record, samples_per_period, 
     period = system.period(omega)
     t0 = n_transient * period
     n = n_record * samples_per_period
-    ts = t0 + jnp.arange(n + 1) * (period / samples_per_period)
+    dt = period / samples_per_period
+    t1 = t0 + n * dt
+    # Clip so that the last save time cannot exceed t1 by an ulp when XLA fuses the two
+    # expressions differently (seen under vmap).
+    ts = jnp.minimum(t0 + jnp.arange(n + 1) * dt, t1)
     sol = dfx.diffeqsolve(
         _term(system),
         solver,
         t0=0.0,
-        t1=ts[-1],
+        t1=t1,
         dt0=period / 64,
         y0=y0,
         args=omega,
