@@ -9,6 +9,7 @@ shipped as ``hypoidjax/_studies``; in a source checkout they are read from ``stu
 import importlib.util
 import json
 import pathlib
+import sys
 
 
 def _study_dirs() -> list[pathlib.Path]:
@@ -30,6 +31,8 @@ def load_study(name: str):
     for d in _study_dirs():
         path = d / fname
         if path.is_file():
+            if str(d) not in sys.path:  # studies may share private helpers (studies/_*.py)
+                sys.path.insert(0, str(d))
             spec = importlib.util.spec_from_file_location(f"hypoidjax_study_{path.stem}", path)
             module = importlib.util.module_from_spec(spec)
             spec.loader.exec_module(module)
