@@ -179,13 +179,26 @@ def test_baseline_branch_structure(baseline_branch):
     assert float(jnp.max(res)) < 1e-8
 
 
-def test_text_turning_points_are_reported_not_matched(baseline_branch):
-    """Section 3.4.1 states 0.8064 / 0.7116 / 0.8439; see the README for why ours differ."""
+TEXT_FOLDS = [0.8064, 0.7116]  # section 3.4.1: single-sided, then double-sided impact
+TEXT_PEAK = 0.8439
+
+
+def test_text_turning_points_belong_to_the_half_load_case(baseline_branch):
+    """Section 3.4.1's Fig 3.3 numbers do not fit Table 3.1 (T̃p = 0.1) but do fit T̃p = 0.5.
+
+    With T̃p = 0.1 contact is lost where the linear response ẽ3 Ω²/|1 - Ω² + 2iζ(1+η)Ω|
+    reaches the static deflection 0.175, near Ω = 0.52, far below the text's 0.8064. The
+    same continuation for `ch4-load-0.5` lands within 1 % of all three stated numbers.
+    """
     tp = baseline_branch.turning_points()
-    text = [0.8064, 0.7116, 0.8439]
-    # Our peak fold is within 1 % of the text's peak frequency; the impact-onset folds are not.
-    assert abs(tp[2] - text[2]) / text[2] < 0.01
-    assert abs(tp[0] - text[0]) > 0.1
+    assert abs(tp[2] - TEXT_PEAK) / TEXT_PEAK < 0.01  # the peak is robust
+    assert abs(tp[0] - TEXT_FOLDS[0]) > 0.2 and abs(tp[1] - TEXT_FOLDS[1]) > 0.2
+    half = hj.continuation(hj.preset("ch4-load-0.5"), 0.2, 2.5, harmonics=16)
+    tp5 = half.turning_points()
+    assert len(tp5) == 4
+    assert np.allclose(tp5[:2], TEXT_FOLDS, rtol=0.01)
+    d = half.to_numpy()
+    assert abs(d["omega"][np.argmax(d["rms"])] - TEXT_PEAK) / TEXT_PEAK < 0.01
 
 
 def test_autodiff_jacobian_matches_finite_differences(baseline_branch):

@@ -77,16 +77,26 @@ class Branch(eqx.Module):
         d = self.to_numpy()
         return [(i, lab, float(d["omega"][i])) for i, lab in enumerate(d["label"]) if lab]
 
-    def turning_points(self) -> list[float]:
-        """Ω at the folds (where dΩ/ds changes sign), in branch order (interpolated)."""
+    def turning_points(self, merge_tol: float = 2e-3) -> list[float]:
+        """Ω at the folds (where dΩ/ds changes sign), in branch order, interpolated.
+
+        At the sharp corners that impacts make, truncation error can add a pair of
+        opposite folds a fraction of `merge_tol` apart (a microscopic 'Z' in the branch);
+        consecutive folds closer than `merge_tol` in Ω cancel in pairs. ``merge_tol=0`` gives
+        every sign change.
+        """
         d = self.to_numpy()
         s = d["domega_ds"]
-        out = []
+        folds: list[float] = []
         for i in np.nonzero(np.sign(s[1:]) != np.sign(s[:-1]))[0]:
             a, b = s[i], s[i + 1]
             f = a / (a - b)
-            out.append(float(d["omega"][i] + f * (d["omega"][i + 1] - d["omega"][i])))
-        return out
+            w = float(d["omega"][i] + f * (d["omega"][i + 1] - d["omega"][i]))
+            if folds and abs(w - folds[-1]) < merge_tol:
+                folds.pop()
+            else:
+                folds.append(w)
+        return folds
 
     def time_series(self, i: int, n_time: int = 512, n_periods: int = 1):
         """``(t, q)`` of point `i` over `n_periods` response periods ``2πν/Ω``."""
