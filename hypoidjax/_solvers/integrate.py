@@ -118,10 +118,11 @@ def _steady_state(system, omega, y0, n_transient, n_record, samples_per_period, 
     t0 = n_transient * period
     n = n_record * samples_per_period
     dt = period / samples_per_period
+    ts = t0 + jnp.arange(n) * dt
+    # The end state is saved with SaveAt(t1=True), exactly at the last step: a save time
+    # equal to t1 computed twice may differ by an ulp under XLA fusion (seen under vmap) and
+    # diffrax refuses save times beyond t1.
     t1 = t0 + n * dt
-    # Clip so that the last save time cannot exceed t1 by an ulp when XLA fuses the two
-    # expressions differently (seen under vmap).
-    ts = jnp.minimum(t0 + jnp.arange(n + 1) * dt, t1)
     sol = dfx.diffeqsolve(
         _term(system),
         solver,
@@ -130,7 +131,7 @@ def _steady_state(system, omega, y0, n_transient, n_record, samples_per_period, 
         dt0=period / 64,
         y0=y0,
         args=omega,
-        saveat=dfx.SaveAt(ts=ts),
+        saveat=dfx.SaveAt(ts=ts, t1=True),
         stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
         max_steps=max_steps,
         throw=False,
@@ -140,7 +141,7 @@ def _steady_state(system, omega, y0, n_transient, n_record, samples_per_period, 
     result = dfx.RESULTS.where(finite | (sol.result != dfx.RESULTS.successful), sol.result, dfx.RESULTS.nonfinite)
     return SteadyState(
         omega=jnp.asarray(omega, float),
-        t=ts[:-1],
+        t=ts,
         y=ys[:-1],
         y_final=ys[-1],
         result=result,
