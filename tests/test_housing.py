@@ -188,3 +188,16 @@ def test_bad_input_refused():
         hj.couple_direct(sys1, sys1, [1, 5], [0, 1], LINK_K, LINK_C)
     with pytest.raises(ValueError, match=r"couple_direct\(k_link=...\)"):
         hj.couple_direct(sys1, sys1, [1, 2], [0, 1], np.eye(3), LINK_C)
+
+
+def test_study_ch6_housing_identification(tmp_path):
+    from hypoidjax._cli_study import run_study
+
+    s = run_study("ch6-housing-identification", tmp_path, quick=True)
+    lines = (tmp_path / "poles.csv").read_text().splitlines()
+    assert lines[0].startswith("mode,freq_hz,damping_ratio") and len(lines) == 11
+    assert s["noise_free"]["max_freq_rel_err"] < 1e-6
+    assert s["noisy_efrf"]["max_freq_rel_err"] < 5e-3
+    assert s["recovered_table_6_2"]["noise_free"]["max_rel_err_K_diag"] < 1e-6
+    for name in ("frf_fit.png", "poles.png", "efrf_mode6.png", "summary.json"):
+        assert (tmp_path / name).exists()

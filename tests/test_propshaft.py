@@ -38,11 +38,11 @@ def test_euler_bernoulli_closed_forms(boundary, beta_l):
 
 
 def test_planes_identical_and_timoshenko_lower():
-    shaft = hj.table_7_1_propshaft(elements_per_section=10)
+    shaft = hj.table_7_1_propshaft(elements_per_section=6)
     t_xz = np.asarray(shaft.bending_frequencies("free-free", plane="xz"))
     t_yz = np.asarray(shaft.bending_frequencies("free-free", plane="yz"))
     assert np.allclose(t_xz, t_yz, rtol=1e-10)
-    eb = np.asarray(hj.table_7_1_propshaft(elements_per_section=10, euler_bernoulli=True).bending_frequencies("free-free"))
+    eb = np.asarray(hj.table_7_1_propshaft(elements_per_section=6, euler_bernoulli=True).bending_frequencies("free-free"))
     assert np.all(t_xz < eb)
     # Shear matters more for the higher modes (shorter wavelengths).
     assert np.all(np.diff(eb / t_xz) > 0)
@@ -51,8 +51,8 @@ def test_planes_identical_and_timoshenko_lower():
 def test_table_7_1_fifth_bending_reading():
     # Mean-radius reading, Euler-Bernoulli, free-free: within 0.5 % of the text's 3455 Hz;
     # the outer-radius reading is lower (smaller I/A).
-    mean = hj.table_7_1_propshaft(radius_reading="mean", euler_bernoulli=True, elements_per_section=12)
-    outer = hj.table_7_1_propshaft(radius_reading="outer", euler_bernoulli=True, elements_per_section=12)
+    mean = hj.table_7_1_propshaft(radius_reading="mean", euler_bernoulli=True, elements_per_section=6)
+    outer = hj.table_7_1_propshaft(radius_reading="outer", euler_bernoulli=True, elements_per_section=6)
     f5_mean = float(mean.bending_frequencies("free-free")[4])
     f5_outer = float(outer.bending_frequencies("free-free")[4])
     assert abs(f5_mean / TEXT_FIFTH_BENDING_HZ - 1) < 5e-3
@@ -60,7 +60,7 @@ def test_table_7_1_fifth_bending_reading():
 
 
 def test_craig_bampton_of_shaft_converges():
-    shaft = hj.table_7_1_propshaft(elements_per_section=8)
+    shaft = hj.table_7_1_propshaft(elements_per_section=6)
     full = np.asarray(shaft.bending_frequencies("free-free", n_modes=3))
     prev = np.inf
     for k in (8, 16):
@@ -156,3 +156,15 @@ def test_bad_input_refused():
     with pytest.raises(ValueError, match=r"UniversalJoint\(L=...\)"):
         hj.UniversalJoint(kx=1.0, kz=1.0, cx=1.0, cz=0.0, L=0.0)
     assert set(BOUNDARY_CONDITIONS) == {"free-free", "pinned-pinned", "pinned-free", "fixed-free", "fixed-pinned"}
+
+
+def test_study_ch7_propshaft_modes(tmp_path):
+    from hypoidjax._cli_study import run_study
+
+    s = run_study("ch7-propshaft-modes", tmp_path, quick=True)
+    header = (tmp_path / "modes.csv").read_text().splitlines()[0]
+    assert header.startswith("theory,radius,boundary,mode,freq_hz")
+    assert len((tmp_path / "modes.csv").read_text().splitlines()) == 1 + 2 * 2 * 5 * 5
+    assert s["closest_to_text"] == "euler-bernoulli/mean/free-free"
+    assert abs(s["closest_rel_err"]) < 5e-3
+    assert (tmp_path / "summary.json").exists() and (tmp_path / "cb_convergence.png").exists()
