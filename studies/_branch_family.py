@@ -1,0 +1,168 @@
+"""Shared pieces of the chapter 3-4 studies (not a study itself: the name starts with '_')."""
+
+import json
+import pathlib
+
+import numpy as np
+
+import hypoidjax as hj
+from hypoidjax.plotting import branches as bplot
+
+
+def settings(quick: bool) -> dict:
+    """Discretisation of the studies: R = 8 quick, 16 full (the lead's converged value)."""
+    return dict(harmonics=8 if quick else 16, step=0.02, max_step=0.05 if quick else 0.03, max_points=1500,
+                max_turn_deg=60.0, min_step=1e-8)
+
+
+def period1(system, quick: bool, omega_min=0.2, omega_max=2.5):
+    return hj.continuation(system, omega_min, omega_max, **settings(quick))
+
+
+def clean_turning_points(tps, tol: float = 0.005) -> list[float]:
+    """Folds with back-and-forth pairs closer than `tol` in Ω removed (corrector jitter at the
+    sharp tip of the double-sided impact peak, not physical folds)."""
+    tps = list(tps)
+    changed = True
+    while changed:
+        changed = False
+        for i in range(len(tps) - 1):
+            if abs(tps[i + 1] - tps[i]) < tol:
+                del tps[i : i + 2]
+                changed = True
+                break
+    return tps
+
+
+def branch_facts(branch) -> dict:
+    """Numbers of a period-1 branch: folds, peak, double-sided range, instability ranges."""
+    from hypoidjax._workflows.subharmonics import unstable_ranges
+
+    d = branch.to_numpy()
+    i = int(np.argmax(d["rms"]))
+    double = d["xmin"] < -1.0
+    single = (d["xmin"] <= 1.0) & ~double
+    rng = lambda m: [float(d["omega"][m].min()), float(d["omega"][m].max())] if m.any() else None
+    return dict(
+        turning_points=[round(w, 5) for w in clean_turning_points(branch.turning_points())],
+        turning_points_raw=[round(w, 5) for w in branch.turning_points()],
+        peak=dict(omega=float(d["omega"][i]), rms=float(d["rms"][i])),
+        n_points=int(len(d["omega"])),
+        result=str(branch.result),
+        single_sided_omega=rng(single),
+        double_sided_omega=rng(double),
+        double_sided_all_stable=bool(d["stable"][double].all()) if double.any() else None,
+        unstable_doubling=[list(r) for r in unstable_ranges(d["omega"], d["stable"], d["multipliers"])],
+        bifurcations=[(lab, round(w, 5)) for _, lab, w in branch.bifurcations()],
+    )
+
+
+def peak_near(d, lo, hi) -> float:
+    """Largest RMS of a branch with Ω in [lo, hi] (super-harmonic peaks)."""
+    m = (d["omega"] >= lo) & (d["omega"] <= hi)
+    return float(d["rms"][m].max()) if m.any() else float("nan")
+
+
+def rms_on_grid(d, grid):
+    """RMS of the first (lowest) solution at each Ω of `grid` on the monotone start of a branch."""
+    w, r = d["omega"], d["rms"]
+    stop = np.argmax(np.diff(w) < 0) + 1 if np.any(np.diff(w) < 0) else len(w)
+    return np.interp(grid, w[:stop], r[:stop], left=np.nan, right=np.nan)
+
+
+def write_csv(path, rows: list[dict]):
+    keys = list(rows[0])
+    with open(path, "w") as f:
+        f.write(",".join(keys) + "\n")
+        for r in rows:
+            f.write(",".join(str(r[k]) for k in keys) + "\n")
+
+
+def branch_rows(name, branch):
+    d = branch.to_numpy() if hasattr(branch, "to_numpy") else branch
+    return [
+        dict(case=name, omega=float(w), rms=float(r), mean=float(m), xmax=float(a), xmin=float(b), stable=int(s))
+        for w, r, m, a, b, s in zip(d["omega"], d["rms"], d["mean"], d["xmax"], d["xmin"], d["stable"])
+    ]
+
+
+def family(out: pathlib.Path, quick: bool, names: list[str], labels: list[str], title: str, zoom=(0.6, 1.1)):
+    """Period-1 branches of several presets: figure (a) full range, (b) primary resonance; CSV; facts."""
+    out = pathlib.Path(out)
+    branches = [period1(hj.preset(n), quick) for n in names]
+    fig, ax = bplot.figure(1, 2)
+    bplot.branch_axes(ax[0, 0], branches, labels=labels)
+    bplot.branch_axes(ax[0, 1], branches, labels=labels)
+    ax[0, 1].set_xlim(*zoom)
+    ax[0, 0].set_title(title)
+    ax[0, 1].set_title("primary resonance")
+    bplot.save(fig, out / "frf.png")
+    rows = [r for n, b in zip(names, branches) for r in branch_rows(n, b)]
+    write_csv(out / "branches.csv", rows)
+    facts = {n: branch_facts(b) for n, b in zip(names, branches)}
+    return branches, facts
+
+
+def dump(out, summary: dict) -> dict:
+    (pathlib.Path(out) / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    return summary
+
+
+def main(run):
+    import argparse
+
+    p = argparse.ArgumentParser()
+    p.add_argument("--out", required=True)
+    p.add_argument("--quick", action="store_true")
+    a = p.parse_args()
+    pathlib.Path(a.out).mkdir(parents=True, exist_ok=True)
+    print(json.dumps(run(pathlib.Path(a.out), quick=a.quick), indent=2, default=float))
+
+
+def ni_settings(quick: bool) -> dict:
+    """NI per point: transient and recorded excitation periods."""
+    return dict(n_transient=60 if quick else 300, n_record=12 if quick else 48, samples_per_period=64,
+                rtol=1e-8 if quick else 1e-9, atol=1e-8 if quick else 1e-9)
+
+
+def sweep_up(system, quick: bool, lo=0.2, hi=2.5, step_full=0.01, step_quick=0.1):
+    from hypoidjax._workflows.sweeps import frequency_grid, sequential_sweep
+
+    grid = frequency_grid(lo, hi, step_quick if quick else step_full, "up")
+    return sequential_sweep(system, grid, **ni_settings(quick))
+
+
+def sweep_rows(res):
+    return res.rows()
+
+
+def subharmonic_branches(system, p1, quick, lo=0.2, hi=2.5):
+    """Period-2 branches by switching at every doubling of `p1` not already covered."""
+    from hypoidjax._workflows.existence import period2_branches
+
+    kw = {k: v for k, v in settings(quick).items() if k != "harmonics"}
+    return period2_branches(system, p1, lo, hi, **kw)
+
+
+def sub_facts(b) -> dict:
+    d = b.to_numpy()
+    i = int(np.argmax(d["rms"]))
+    return dict(omega_range=list(b.omega_range()), peak=dict(omega=float(d["omega"][i]), rms=float(d["rms"][i])),
+                unstable_ranges=[list(r) for r in b.unstable_ranges()],
+                stable_ranges=stable_ranges(d), bifurcations=b.bifurcations()[:40])
+
+
+def stable_ranges(d):
+    """Ω intervals of runs of stable points."""
+    out, st, w = [], d["stable"], d["omega"]
+    i = 0
+    while i < len(w):
+        if st[i]:
+            j = i
+            while j + 1 < len(w) and st[j + 1]:
+                j += 1
+            out.append([float(min(w[i:j + 1])), float(max(w[i:j + 1]))])
+            i = j + 1
+        else:
+            i += 1
+    return out

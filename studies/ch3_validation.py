@@ -1,0 +1,80 @@
+"""Fig 3.3: multi-term HBM (stable solid, unstable dashed) against NI sweeps, RMS and mean, baseline.
+
+Text: single-sided impact from Ω ≈ 0.8064 where the curve veers left, double-sided from
+≈ 0.7116 where it turns right, peak at ≈ 0.8439; HBM and NI "match very well".
+"""
+
+import pathlib
+import sys
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import _branch_family as bf  # noqa: E402
+
+import hypoidjax as hj  # noqa: E402
+from hypoidjax.plotting import branches as bplot  # noqa: E402
+
+TEXT = dict(turning_points=[0.8064, 0.7116], peak_omega=0.8439)
+
+
+def hbm_at(d, w):
+    """RMS of every stable HBM solution at Ω = w (linear interpolation between bracketing points)."""
+    om, r, st = d["omega"], d["rms"], d["stable"]
+    i = np.nonzero(((om[:-1] - w) * (om[1:] - w) <= 0) & st[:-1] & st[1:])[0]
+    f = (w - om[i]) / np.where(om[i + 1] != om[i], om[i + 1] - om[i], 1.0)
+    return r[i] + f * (r[i + 1] - r[i])
+
+
+def hbm_vs_ni(d, res):
+    """Relative RMS error of each period-1 NI point against the stable HBM solution at the same Ω
+    closest to it (coexisting solutions: the sheet NI is on)."""
+    errs = []
+    for w, r, p, ok in zip(res.omega, res.rms, res.period, res.ok):
+        h = hbm_at(d, float(w))
+        if ok and int(p) == 1 and len(h):
+            errs.append(float(np.min(np.abs(h - float(r))) / float(r)))
+    return errs
+
+
+def run(out: pathlib.Path, quick: bool = False) -> dict:
+    out = pathlib.Path(out)
+    system = hj.preset("ch3-baseline")
+    br = bf.period1(system, quick)
+    d = br.to_numpy()
+    from hypoidjax._workflows.sweeps import frequency_grid, sequential_sweep
+
+    step = 0.1 if quick else 0.02
+    up = sequential_sweep(system, frequency_grid(0.2, 2.5, step, "up"), **bf.ni_settings(quick))
+    down = sequential_sweep(system, frequency_grid(0.2, 2.5, step, "down"), **bf.ni_settings(quick))
+    fig, ax = bplot.figure(2, 1)
+    for k, q in enumerate(("rms", "mean")):
+        bplot.branch_axes(ax[k, 0], [br], q, labels=["HBM"], log=(q == "rms"))
+        bplot.ni_points(ax[k, 0], up.omega, up.rms if q == "rms" else up.mean, "NI sweep up")
+        bplot.ni_points(ax[k, 0], down.omega, down.rms if q == "rms" else down.mean, "NI sweep down", color="C3")
+    ax[0, 0].set_title("Fig 3.3: baseline, HBM vs NI")
+    bplot.save(fig, out / "fig3_3.png")
+    bf.write_csv(out / "hbm.csv", bf.branch_rows("ch3-baseline", br))
+    bf.write_csv(out / "ni_up.csv", up.rows())
+    bf.write_csv(out / "ni_down.csv", down.rows())
+    facts = bf.branch_facts(br)
+    errs = hbm_vs_ni(d, up) + hbm_vs_ni(d, down)
+    summary = dict(
+        study="ch3-validation",
+        quick=quick,
+        harmonics=br.hb.n_harmonics,
+        turning_points=facts["turning_points"],
+        peak=facts["peak"],
+        text=TEXT,
+        single_sided_omega=facts["single_sided_omega"],
+        double_sided_omega=facts["double_sided_omega"],
+        unstable_doubling=facts["unstable_doubling"],
+        hbm_vs_ni=dict(n=len(errs), max_rel_rms_error=float(max(errs)) if errs else None,
+                       median_rel_rms_error=float(np.median(errs)) if errs else None),
+        ni_period1_points=int(np.sum(np.asarray(up.period) == 1) + np.sum(np.asarray(down.period) == 1)),
+    )
+    return bf.dump(out, summary)
+
+
+if __name__ == "__main__":
+    bf.main(run)
