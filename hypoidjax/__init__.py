@@ -36,6 +36,20 @@ from ._solvers.hbm import (
 )
 
 # --- analysis (issue 3) ---
+from ._workflows.existence import (
+    existence_map as existence_map,
+    existence_point as existence_point,
+    period2_branches as period2_branches,
+)
+from ._workflows.subharmonics import (
+    SubharmonicBranch as SubharmonicBranch,
+    branch_from_state as branch_from_state,
+    embed_coeffs as embed_coeffs,
+    period_doubling_points as period_doubling_points,
+    subharmonic_content as subharmonic_content,
+    switch_at_period_doubling as switch_at_period_doubling,
+    unstable_ranges as unstable_ranges,
+)
 from ._solvers.analysis import (
     APERIODIC as APERIODIC,
     IMPACT_NAMES as IMPACT_NAMES,
