@@ -181,6 +181,10 @@ def test_bad_input_refused():
     h = hj.HousingSubstructure(np.ones(2), np.zeros(2), np.ones((4, 2)))
     with pytest.raises(ValueError, match="physical_matrices"):
         h.physical_matrices()
+    for n in (0, 3):
+        with pytest.raises(ValueError, match=r"truncate\(n_modes=...\)"):
+            h.truncate(n)
+    assert h.truncate(1).n_modes == 1
     sys1 = _small_rotor()
     with pytest.raises(ValueError, match=r"couple_modal\(housing_dofs=...\)"):
         hj.couple_modal(sys1, [1, 2], h, [0, 9], LINK_K, LINK_C)

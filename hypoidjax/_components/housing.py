@@ -144,6 +144,13 @@ class HousingSubstructure(eqx.Module):
     def n_modes(self) -> int:
         return self.omega.shape[0]
 
+    def truncate(self, n_modes: int) -> "HousingSubstructure":
+        """The first `n_modes` modes (the partial set of eqs 6.25-6.26)."""
+        if not 1 <= int(n_modes) <= self.n_modes:
+            raise _bad("HousingSubstructure.truncate", "n_modes", n_modes, f"an integer in [1, {self.n_modes}]")
+        n = int(n_modes)
+        return HousingSubstructure(self.omega[:n], self.zeta[:n], self.shapes[:, :n])
+
     @property
     def n_dof(self) -> int:
         return self.shapes.shape[0]

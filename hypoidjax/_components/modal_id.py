@@ -528,13 +528,19 @@ def frf_error(H_ref, H) -> float:
 def receptance(M, C, K, freqs_hz, outputs=None, inputs=None):
     """Receptance ``(K - ω² M + jωC)⁻¹`` [m/N] of a linear system, rows `outputs`, columns `inputs`.
 
-    `outputs` may also be a matrix ``T`` (n_meas × n_dof) mapping DOFs to measured responses;
-    `inputs` then indexes the measured responses (forces act through ``Tᵀ``).
+    `outputs`, `inputs`: DOF indices (default: all DOFs; `inputs` defaults to `outputs`). Or
+    `outputs` is a matrix ``T`` (n_meas × n_dof) mapping DOFs to measured responses; `inputs`
+    then indexes the measured responses (forces act through ``Tᵀ``; default all of them).
     """
     M, C, K = (np.asarray(a, float) for a in (M, C, K))
     n = M.shape[0]
-    T = np.eye(n) if outputs is None else (np.asarray(outputs, float) if np.ndim(outputs) == 2 else np.eye(n)[list(outputs)])
-    Tin = T if inputs is None else T[list(inputs)]
+    eye = np.eye(n)
+    if outputs is not None and np.ndim(outputs) == 2:
+        T = np.asarray(outputs, float)
+        Tin = T if inputs is None else T[list(inputs)]
+    else:
+        T = eye if outputs is None else eye[list(outputs)]
+        Tin = T if inputs is None else eye[list(inputs)]
     w = 2 * np.pi * np.asarray(freqs_hz, float)
     Z = K[None] - w[:, None, None] ** 2 * M[None] + 1j * w[:, None, None] * C[None]
     X = np.linalg.solve(Z, np.broadcast_to(Tin.T, (w.size, n, Tin.shape[0])))
