@@ -46,6 +46,17 @@ class AbstractSystem(eqx.Module):
         """A state near the operating point (e.g. the static deflection): start guesses."""
         return jnp.zeros(self.ndof)
 
+    def switch_functions(self, q):
+        """Scalar functions of q whose zeros are where the force kinks or jumps (default none).
+
+        Floquet splits its steps at their crossings and applies saltation matrices there.
+        """
+        return jnp.zeros((0,))
+
+    def variational_model(self) -> "AbstractSystem":
+        """The system whose variational equation Floquet uses (default: itself)."""
+        return self
+
     def vector_field(self, t, y, omega):
         """First-order form ``y = [q, q']``, ``y' = [q', M⁻¹ F]`` (diffrax's signature)."""
         n = self.ndof

@@ -279,3 +279,38 @@ def test_expm_batch_matches_scipy_pade():
     for k in range(6):
         got = expm_batch(a[k : k + 1])[0]
         assert np.allclose(got, ref[k], rtol=1e-11, atol=1e-12 * float(jnp.max(jnp.abs(ref[k]))))
+
+
+def _state_at_zero(c, w):
+    r = (c.shape[0] - 1) // 2
+    return jnp.asarray([c[0, 0] + c[1::2, 0].sum(), w * (np.arange(1, r + 1) * c[2::2, 0]).sum()])
+
+
+def test_floquet_with_switch_splitting_matches_the_exact_flow_map(baseline_branch):
+    """Impacts make the variational equation jump; splitting at the crossings (and saltation
+    where the field jumps) must reproduce finite differences of the exact period map."""
+    from helpers import flow_monodromy
+
+    import equinox as eqx
+    from hypoidjax.presets import baseline_pair
+
+    p = hj.preset("ch3-baseline")
+    b = baseline_branch
+    d = b.to_numpy()
+    for i in (int(np.argmax(d["rms"])), 100):
+        c, w = d["coeffs"][i], float(d["omega"][i])
+        mono = flow_monodromy(p, _state_at_zero(c, w), w, 2 * np.pi / w)
+        ref = np.max(np.abs(np.linalg.eigvals(mono)))
+        got = float(np.max(np.abs(d["multipliers"][i])))
+        assert abs(got - ref) < 3e-3 * ref  # R = 16 truncation of the orbit dominates
+    # Asymmetric radii: the force jumps at x̃ = -1 and 0 (blended for Newton, sharp for Floquet).
+    asym = eqx.tree_at(lambda q: q.switch_width, baseline_pair(rp=1.15, rg=1.15), jnp.asarray(0.01))
+    hb = hj.HarmonicBalance(16)
+    guess = b.coeffs[int(np.argmax(d["rms"]))]
+    sol = hj.solve_hbm(asym, 0.86, hb, guess)
+    assert sol.converged
+    assert float(hj.signal_statistics(hb, sol.coeffs)[3]) < -1  # double-sided impact: crosses both switches
+    got = float(jnp.max(jnp.abs(hj.floquet(asym, hb, sol.coeffs, 0.86).multipliers)))
+    sharp = asym.variational_model()
+    ref = np.max(np.abs(np.linalg.eigvals(flow_monodromy(sharp, _state_at_zero(np.asarray(sol.coeffs), 0.86), 0.86, 2 * np.pi / 0.86))))
+    assert abs(got - ref) < 1e-2 * ref

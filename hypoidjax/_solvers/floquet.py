@@ -12,10 +12,12 @@ fourth-order accurate; the backlash makes ``∂F/∂q`` jump at contact changes,
 sampling then converges at second order in the number of steps (checked in the tests).
 
 !!! note
-    The text drops the derivatives of the switching of c, g, λ between the flanks; so do we.
-    Where asymmetric parameters make the vector field itself jump at a side switch, the
-    exact monodromy would need a saltation matrix at each crossing; it is not included
-    (the baseline cases are symmetric, where the field is continuous).
+    The text samples the variational equation on a uniform grid and drops the jumps of the
+    vector field at the side switches. Here a system may declare `switch_functions(q)`
+    (zero where the vector field kinks or jumps); the monodromy then splits each step at the
+    crossing and applies the saltation matrix, which makes it exact to the Magnus order for
+    piecewise-smooth systems (checked against finite differences of the exact flow map in
+    ``studies/ch3_switch_points.py`` and the tests).
 """
 
 import equinox as eqx
@@ -68,25 +70,90 @@ def _ordered_product(mats):
     return mats[0]
 
 
-def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_steps: int):
-    """Monodromy matrix ``(2 ndof, 2 ndof)`` over the period ``2πν/Ω`` of the solution `coeffs`."""
+def _magnus4(system, t0, h, coeffs, hb, omega):
+    """Fourth-order Magnus exponents of the steps ``[t0, t0 + h]`` (arrays of steps)."""
     w = hb.fundamental(omega)
-    period = hb.period(omega)
-    h = period / n_steps
     g = np.sqrt(3.0) / 6.0
-    nodes = (np.arange(n_steps)[:, None] + np.array([0.5 - g, 0.5 + g])[None, :]).ravel()
-    t = jnp.asarray(nodes) * h
-    # w t = 2πν/n_steps · node / ν · ... : the phase grid is independent of Ω.
-    e = jnp.asarray(basis(nodes * (2 * np.pi / n_steps), hb.n_harmonics))
+    t = t0[:, None] + h[:, None] * jnp.asarray([0.5 - g, 0.5 + g])[None, :]
+    e = basis(w * t.ravel(), hb.n_harmonics)
     q = e @ coeffs
     v = w * (e @ (jnp.asarray(derivative_matrix(hb.n_harmonics)) @ coeffs))
-    a = jax.vmap(_jacobian_matrix, in_axes=(None, 0, 0, 0, None))(system, t, q, v, omega)
-    a = a.reshape(n_steps, 2, *a.shape[1:])
+    a = jax.vmap(_jacobian_matrix, in_axes=(None, 0, 0, 0, None))(system, t.ravel(), q, v, omega)
+    a = a.reshape(t.shape[0], 2, *a.shape[1:])
     a1, a2 = a[:, 0], a[:, 1]
     comm = a1 @ a2 - a2 @ a1
-    mag = 0.5 * h * (a1 + a2) - (np.sqrt(3.0) / 12.0) * h**2 * comm
-    props = expm_batch(mag)
-    return _ordered_product(props)
+    hh = h[:, None, None]
+    return 0.5 * hh * (a1 + a2) - (np.sqrt(3.0) / 12.0) * hh**2 * comm
+
+
+def _state(hb, coeffs, omega, t):
+    w = hb.fundamental(omega)
+    e = basis(w * t, hb.n_harmonics)
+    return e @ coeffs, w * (e @ (jnp.asarray(derivative_matrix(hb.n_harmonics)) @ coeffs))
+
+
+def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_steps: int):
+    """Monodromy matrix ``(2 ndof, 2 ndof)`` over the period ``2πν/Ω`` of the solution `coeffs`.
+
+    For a system without switch functions: `n_steps` fourth-order Magnus steps. With
+    switch functions (kinks and jumps of the vector field, e.g. contact and side changes):
+    each step is split at the first switch crossing inside it (located by Newton on the
+    harmonic solution), each part is a Magnus step of a smooth field, and the saltation
+    matrix ``S = I + (f⁺ - f⁻) ∇gᵀ / (∇g · f⁻)`` is applied at the crossing; it is the
+    identity at kinks, where the field is continuous. The variational equation is that of
+    ``system.variational_model()`` (the sharp-switch model for a blended one).
+    """
+    vm = system.variational_model()
+    period = hb.period(omega)
+    h = period / n_steps
+    t0 = jnp.arange(n_steps) * h
+    if vm.switch_functions(jnp.zeros(vm.ndof)).shape[0] == 0:
+        props = expm_batch(_magnus4(vm, t0, jnp.full(n_steps, h), coeffs, hb, omega))
+        return _ordered_product(props)
+
+    gfun = vm.switch_functions
+    q_nodes, _ = _state(hb, coeffs, omega, jnp.arange(n_steps + 1) * h)
+    gv = jax.vmap(gfun)(q_nodes)  # (n+1, nswitch)
+    g0, g1 = gv[:-1], gv[1:]
+    crosses = jnp.sign(g0) != jnp.sign(g1)
+    frac = jnp.where(crosses, g0 / jnp.where(crosses, g0 - g1, 1.0), 2.0)
+    k = jnp.argmin(frac, axis=1)
+    theta = jnp.take_along_axis(frac, k[:, None], axis=1)[:, 0]
+    has = theta <= 1.0
+    theta = jnp.where(has, theta, 0.5)
+
+    def refine(theta, _):
+        tc = t0 + theta * h
+        q, v = _state(hb, coeffs, omega, tc)
+        gk = jnp.take_along_axis(jax.vmap(gfun)(q), k[:, None], axis=1)[:, 0]
+        grad = jnp.take_along_axis(jax.vmap(jax.jacfwd(gfun))(q), k[:, None, None], axis=1)[:, 0]
+        dg = jnp.sum(grad * v, axis=-1) * h
+        step = jnp.where(has & (jnp.abs(dg) > 0), gk / jnp.where(jnp.abs(dg) > 0, dg, 1.0), 0.0)
+        return jnp.clip(theta - step, 0.0, 1.0), None
+
+    theta, _ = jax.lax.scan(refine, theta, None, length=3)
+    ha, hb_ = theta * h, (1 - theta) * h
+    p1 = expm_batch(_magnus4(vm, t0, ha, coeffs, hb, omega))
+    p2 = expm_batch(_magnus4(vm, t0 + ha, hb_, coeffs, hb, omega))
+
+    # Saltation at the crossings.
+    tc = t0 + ha
+    q, v = _state(hb, coeffs, omega, tc)
+    grad = jnp.take_along_axis(jax.vmap(jax.jacfwd(gfun))(q), k[:, None, None], axis=1)[:, 0]
+    side = jnp.sign(jnp.take_along_axis(g0, k[:, None], axis=1)[:, 0])
+    nrm = grad / jnp.maximum(jnp.linalg.norm(grad, axis=-1, keepdims=True), 1e-300)
+    eps = 1e-7
+    y = jnp.concatenate([q, v], axis=-1)
+    dy = jnp.concatenate([nrm, jnp.zeros_like(nrm)], axis=-1) * eps
+    vf = jax.vmap(vm.vector_field, in_axes=(0, 0, None))
+    f_before = vf(tc, y + side[:, None] * dy, omega)
+    f_after = vf(tc, y - side[:, None] * dy, omega)
+    dgdy = jnp.concatenate([grad, jnp.zeros_like(grad)], axis=-1)
+    denom = jnp.sum(grad * v, axis=-1)
+    denom = jnp.where(jnp.abs(denom) < 1e-12, jnp.where(denom < 0, -1e-12, 1e-12), denom)
+    salt = jnp.eye(y.shape[-1]) + (f_after - f_before)[:, :, None] * dgdy[:, None, :] / denom[:, None, None]
+    salt = jnp.where(has[:, None, None], salt, jnp.eye(y.shape[-1]))
+    return _ordered_product(p2 @ salt @ p1)
 
 
 def sorted_multipliers(mono) -> Complex[Array, " m"]:

@@ -78,6 +78,12 @@ class TorsionalGearPair(AbstractSystem):
     - `side_switch`: k, c, λp, λg take drive values for ``x̃ >= side_switch``, coast values
       below (the text's convention: -1, eqs 3.31f-m).
     - `g_switch`: g takes its drive value for ``x̃ >= g_switch`` (the text: 0, eq 3.18b).
+    - `switch_width`: 0 (default, the text's sharp switch) or a width w > 0 over which the
+      drive/coast blend ``H = (1 + tanh((x̃ - s)/w))/2`` replaces the step at each switch point.
+      Where asymmetric radii or damping make the vector field jump at a switch, the sampled
+      (AFT) residual is discontinuous in the coefficients and Newton stalls at a residual of
+      about (jump)/n; a small width (0.01-0.05) restores a smooth residual. Its effect is
+      quantified in ``studies/ch3_switch_points.py``.
     - `scales`: optional [`hypoidjax.DimensionalScales`][] for conversion to Hz and µm.
 
     The state is ``q = [x̃]``; half the backlash is 1 by construction.
@@ -102,6 +108,7 @@ class TorsionalGearPair(AbstractSystem):
     Tg: Float[Array, ""] | None = eqx.field(default=None)
     side_switch: Float[Array, ""] = eqx.field(converter=_arr, default=-1.0)
     g_switch: Float[Array, ""] = eqx.field(converter=_arr, default=0.0)
+    switch_width: Float[Array, ""] = eqx.field(converter=_arr, default=0.0)
     scales: DimensionalScales | None = None
 
     def __post_init__(self):
@@ -124,6 +131,7 @@ class TorsionalGearPair(AbstractSystem):
             check_nonnegative(w, f"{name}[0] (mean)", getattr(self, name).coeffs[0])
         check_finite(w, "side_switch", self.side_switch)
         check_finite(w, "g_switch", self.g_switch)
+        check_nonnegative(w, "switch_width", self.switch_width)
 
     # ------------------------------------------------------------------ system interface
     @property
@@ -139,17 +147,35 @@ class TorsionalGearPair(AbstractSystem):
         load = self.Tp * self.lam_pd.mean + self.Tg * self.lam_gd.mean
         return jnp.atleast_1d(1.0 + load * (1 + self.eta) / (self.k_d.mean * g))
 
+    def _drive_weight(self, x, switch):
+        """1 on the drive side of `switch`, 0 on the coast side (blended over `switch_width`)."""
+        w = self.switch_width
+        sharp = jnp.where(x >= switch, 1.0, 0.0)
+        smooth = 0.5 * (1 + jnp.tanh((x - switch) / jnp.where(w > 0, w, 1.0)))
+        return jnp.where(w > 0, smooth, sharp)
+
+    def switch_functions(self, q):
+        """Contact changes ``x̃ = ±1`` (kinks) and the side switches (jumps if asymmetric)."""
+        x = q[0]
+        return jnp.stack([x - 1.0, x + 1.0, x - self.side_switch, x - self.g_switch])
+
+    def variational_model(self) -> "TorsionalGearPair":
+        """The sharp-switch model: Floquet of a blended model uses the exact jumps."""
+        return eqx.tree_at(lambda p: p.switch_width, self, jnp.zeros(()))
+
     def parameters(self, t, x, omega):
         """The switched parameters ``(k, c, λp, λg, g)`` at time t̃ and displacement x̃."""
         phase = omega * t
-        drive = x >= self.side_switch
-        k = jnp.where(drive, self.k_d(phase), self.rk * self.k_c(phase))
-        c = jnp.where(drive, self.c_d(phase), self.rda * self.c_c(phase))
+        hd = self._drive_weight(x, self.side_switch)
+        hg = self._drive_weight(x, self.g_switch)
+        blend = lambda h, drive, coast: h * drive + (1 - h) * coast
+        k = blend(hd, self.k_d(phase), self.rk * self.k_c(phase))
+        c = blend(hd, self.c_d(phase), self.rda * self.c_c(phase))
         lpd, lgd = self.lam_pd(phase), self.lam_gd(phase)
         lpc, lgc = self.rp * self.lam_pc(phase), self.rg * self.lam_gc(phase)
-        lp = jnp.where(drive, lpd, lpc)
-        lg = jnp.where(drive, lgd, lgc)
-        g = jnp.where(x >= self.g_switch, lpd**2 + self.eta * lgd**2, lpc**2 + self.eta * lgc**2)
+        lp = blend(hd, lpd, lpc)
+        lg = blend(hd, lgd, lgc)
+        g = blend(hg, lpd**2 + self.eta * lgd**2, lpc**2 + self.eta * lgc**2)
         return k, c, lp, lg, g
 
     def force(self, t, q, v, omega):
@@ -244,7 +270,7 @@ class TorsionalGearPair(AbstractSystem):
     def to_dict(self) -> dict:
         """All parameters as plain Python numbers and lists (for run.json / TOML configs)."""
         out = {}
-        for name in ("Tp", "Tg", "zeta", "eta", "rk", "rda", "rp", "rg", "side_switch", "g_switch"):
+        for name in ("Tp", "Tg", "zeta", "eta", "rk", "rda", "rp", "rg", "side_switch", "g_switch", "switch_width"):
             out[name] = float(getattr(self, name))
         for name in ("k_d", "k_c", "c_d", "c_c", "lam_pd", "lam_pc", "lam_gd", "lam_gc", "te"):
             out[name] = [float(v) for v in getattr(self, name).coeffs]

@@ -36,9 +36,9 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 
-SCALAR_FIELDS = ("Tp", "Tg", "zeta", "eta", "rk", "rda", "rp", "rg", "side_switch", "g_switch")
+SCALAR_FIELDS = ("Tp", "Tg", "zeta", "eta", "rk", "rda", "rp", "rg", "side_switch", "g_switch", "switch_width")
 SERIES_FIELDS = ("k_d", "k_c", "c_d", "c_c", "lam_pd", "lam_pc", "lam_gd", "lam_gc", "te")
-PHYSICAL_SCALARS = ("Ip", "Ig", "Tp", "Tg", "backlash", "side_switch", "g_switch")
+PHYSICAL_SCALARS = ("Ip", "Ig", "Tp", "Tg", "backlash", "side_switch", "g_switch", "switch_width")
 PHYSICAL_SERIES = ("lam_pd", "lam_gd", "lam_pc", "lam_gc", "k_d", "k_c", "c_d", "c_c", "te")
 SOLVER_FIELDS = {
     "harmonics": int,
