@@ -110,13 +110,6 @@ from ._components.mesh_synthesis import (
 from ._components.reduction import reduce_to_torsional as reduce_to_torsional
 
 # --- components II (issue 5) ---
-
-from .presets import PRESETS as PRESETS, preset as preset, preset_names as preset_names
-
-
-try:
-    __version__ = importlib.metadata.version("hypoidjax")
-except importlib.metadata.PackageNotFoundError:  # running from a source tree
 from ._components.modal_id import (
     Identification as Identification,
     ModalModel as ModalModel,
@@ -149,4 +142,11 @@ from ._components.propshaft import (
     shaft_interface_to_pinion as shaft_interface_to_pinion,
     table_7_1_propshaft as table_7_1_propshaft,
 )
+
+from .presets import PRESETS as PRESETS, preset as preset, preset_names as preset_names
+
+
+try:
+    __version__ = importlib.metadata.version("hypoidjax")
+except importlib.metadata.PackageNotFoundError:  # running from a source tree
     __version__ = "0.1.0"
