@@ -25,7 +25,15 @@ BASELINE = dict(
     rg=1.0,
     rk=1.0,
     rda=1.0,
+    switch_width=0.0,
 )
+
+#: Blend width of the drive/coast switch for the asymmetric-radii presets (Fig 3.5). With
+#: rp = rg ≠ 1 the excitation T̃p λp jumps at x̃ = -1 and g at x̃ = 0; the sampled HBM residual is
+#: then discontinuous and Newton stalls where double-sided impact begins (Ω ≈ 0.446). Blending
+#: over 0.01 moves the folds by < 2e-3 and the peak RMS by < 0.2 % against 0.005
+#: (`hypoidjax study ch3-switch-points`).
+ASYMMETRY_SWITCH_WIDTH = 0.01
 
 
 def baseline_pair(**overrides) -> TorsionalGearPair:
@@ -55,6 +63,7 @@ def baseline_pair(**overrides) -> TorsionalGearPair:
         rda=p["rda"],
         rp=p["rp"],
         rg=p["rg"],
+        switch_width=p["switch_width"],
     )
 
 
@@ -99,7 +108,11 @@ def _table() -> dict[str, tuple[str, Callable[[], TorsionalGearPair]]]:
             lambda v=v: baseline_pair(lam_cos=v),
         )
     for r in (0.85, 0.95, 1.0, 1.05, 1.15):
-        t[f"ch3-radii-asymmetry-{r}"] = (f"Fig 3.5: rp=rg={r}", lambda r=r: baseline_pair(rp=r, rg=r))
+        w = 0.0 if r == 1.0 else ASYMMETRY_SWITCH_WIDTH
+        t[f"ch3-radii-asymmetry-{r}"] = (
+            f"Fig 3.5: rp=rg={r}" + (f", switch blended over {w}" if w else ""),
+            lambda r=r, w=w: baseline_pair(rp=r, rg=r, switch_width=w),
+        )
     for m in (1, 2, 4, 6, 8):
         t[f"ch3-stiffness-variation-{m}"] = (
             f"Fig 3.6: (k̃2, k̃3) = {m} x (-0.0405, 0.0294)",

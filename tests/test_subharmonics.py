@@ -115,7 +115,9 @@ def test_switched_branch_stable_points_match_ni(baseline, period2):
     from test_hbm_vs_ni import _ni_check, _robust_stable, _spread
 
     d = period2.to_numpy()
-    pts = _spread(_robust_stable(d, 0.03), d["omega"], 3)
+    # The stable windows of the period-2 branch are narrow (0.949-0.990, 1.250-1.350 and
+    # 1.747-1.805 at R = 8 with the switch-splitting Floquet), so keep 0.015 from their ends.
+    pts = _spread(_robust_stable(d, 0.015), d["omega"], 3)
     assert len(pts) >= 2
     res = _ni_check(baseline, period2.up.hb, d, pts, 2)
     assert np.all(res[:, 2] == 2), res
