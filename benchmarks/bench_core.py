@@ -31,7 +31,9 @@ def scipy_steady_state(pair, omega, n_transient=200, n_record=20):
     y0 = np.array([float(pair.reference_state()[0]), 0.0])
     rhs(0.0, y0)  # compile outside the timing
     t0 = time.perf_counter()
-    sol = scipy.integrate.solve_ivp(rhs, (0, (n_transient + n_record) * period), y0, method="LSODA", rtol=1e-8, atol=1e-10)
+    sol = scipy.integrate.solve_ivp(
+        rhs, (0, (n_transient + n_record) * period), y0, method="LSODA", rtol=1e-8, atol=1e-10
+    )
     return time.perf_counter() - t0, sol
 
 

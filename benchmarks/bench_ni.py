@@ -79,7 +79,9 @@ def main():
         assert np.allclose(f_np(t_, y_), np.asarray(vf(t_, y_)), rtol=1e-12, atol=1e-12)
     ts = np.arange(n_ref + 1) * T
     ref, _ = hj.scipy_reference(f_np, y_att, ts, switches=[(0, 1.0), (0, -1.0)])
-    ss = hj.steady_state(pair, om, y_att, n_transient=0, n_record=n_ref, samples_per_period=1, rtol=args.rtol, atol=args.rtol)
+    ss = hj.steady_state(
+        pair, om, y_att, n_transient=0, n_record=n_ref, samples_per_period=1, rtol=args.rtol, atol=args.rtol
+    )
     err_ours = np.abs(np.vstack([ss.y, ss.y_final[None]]) - ref).max()
     lsoda_tol, err_lsoda = None, None
     for tol in (1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12):
@@ -89,8 +91,10 @@ def main():
             lsoda_tol, err_lsoda = tol, err
             break
         lsoda_tol, err_lsoda = tol, err
-    print(f"accuracy over {n_ref} periods at Ω={om}: ours (Dopri8, rtol={args.rtol:g}) {err_ours:.2e}; "
-          f"LSODA rtol={lsoda_tol:g} {err_lsoda:.2e}")
+    print(
+        f"accuracy over {n_ref} periods at Ω={om}: ours (Dopri8, rtol={args.rtol:g}) {err_ours:.2e}; "
+        f"LSODA rtol={lsoda_tol:g} {err_lsoda:.2e}"
+    )
 
     # ---- our NI sweep
     grid = np.linspace(0.2, 2.5, args.points)
@@ -99,7 +103,9 @@ def main():
     hj.sequential_sweep(pair, grid[:2].copy() + 0.0, **kw, chunk_size=2)  # compile (chunk of 2)
     t_ours, res = _time(lambda: hj.sequential_sweep(pair, grid, **kw, chunk_size=2).rms)
     per_point_ours = t_ours / args.points
-    print(f"ours: {args.points} points x {args.periods} periods in {t_ours:.2f} s ({per_point_ours * 1e3:.1f} ms/point)")
+    print(
+        f"ours: {args.points} points x {args.periods} periods in {t_ours:.2f} s ({per_point_ours * 1e3:.1f} ms/point)"
+    )
 
     # ---- the same points batched (vmap over Ω, one initial state each: a bifurcation diagram)
     y0s = jnp.array([[1.175, 0.0]])
@@ -120,13 +126,17 @@ def main():
         Tw = 2 * np.pi / w
         t_eval = n_t * Tw + np.arange(n_r * spp) * Tw / spp
         t0 = time.perf_counter()
-        sol = solve_ivp(f, (0, args.periods * Tw), [1.175, 0.0], method="LSODA", rtol=lsoda_tol, atol=lsoda_tol, t_eval=t_eval)
+        sol = solve_ivp(
+            f, (0, args.periods * Tw), [1.175, 0.0], method="LSODA", rtol=lsoda_tol, atol=lsoda_tol, t_eval=t_eval
+        )
         t_sc += time.perf_counter() - t0
         assert sol.success
     per_point_sc = t_sc / len(pts)
     print(f"scipy LSODA (rtol={lsoda_tol:g}): {per_point_sc * 1e3:.1f} ms/point (mean of {len(pts)} points)")
     print(f"RATIO scipy LSODA / ours per point, sequential sweep: {per_point_sc / per_point_ours:.1f}x (target >= 10x)")
-    print(f"RATIO scipy LSODA / ours per point, batched diagram:  {per_point_sc / per_point_batch:.1f}x (target >= 10x)")
+    print(
+        f"RATIO scipy LSODA / ours per point, batched diagram:  {per_point_sc / per_point_batch:.1f}x (target >= 10x)"
+    )
 
     # ---- HBM branch over the same range (the lead's continuation)
     if hasattr(hj, "continuation"):
@@ -135,8 +145,10 @@ def main():
         t_hbm, _ = _time(hbm, repeat=2)
         full = per_point_ours * 231
         print(f"HBM branch 0.2..2.5 (continuation defaults, with Floquet stability): {t_hbm:.2f} s")
-        print(f"RATIO our NI sweep (231 points x {args.periods} periods, extrapolated from "
-              f"{args.points} points) / HBM branch: {full / t_hbm:.0f}x (target >= 300x)")
+        print(
+            f"RATIO our NI sweep (231 points x {args.periods} periods, extrapolated from "
+            f"{args.points} points) / HBM branch: {full / t_hbm:.0f}x (target >= 300x)"
+        )
     else:
         print("HBM ratio: hypoidjax.continuation not available in this build; not measured.")
 

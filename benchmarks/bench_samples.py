@@ -20,7 +20,7 @@ def main():
     args = ap.parse_args()
     r = args.harmonics
     pair = hj.preset("ch3-baseline")
-    ns = [2 ** k for k in range(int(np.ceil(np.log2(2 * r + 1))), 12)]
+    ns = [2**k for k in range(int(np.ceil(np.log2(2 * r + 1))), 12)]
     rows = []
     for n in ns:
         b = hj.continuation(pair, 0.3, 1.0, harmonics=r, samples=n, stability=False)

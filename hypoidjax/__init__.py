@@ -7,19 +7,86 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+# --- components I (issue 4) ---
+from ._components.beam import (
+    BeamModel as BeamModel,
+    BeamSection as BeamSection,
+    solid_section as solid_section,
+    timoshenko_beam_element as timoshenko_beam_element,
+    tube_section as tube_section,
+    uniform_beam as uniform_beam,
+)
+from ._components.bearing import (
+    RollingBearing as RollingBearing,
+    iso_line_contact_constant as iso_line_contact_constant,
+    table_bearing as table_bearing,
+)
+from ._components.craig_bampton import (
+    CraigBamptonModel as CraigBamptonModel,
+    craig_bampton as craig_bampton,
+)
+from ._components.housing import (
+    HousingSubstructure as HousingSubstructure,
+    couple_direct as couple_direct,
+    couple_modal as couple_modal,
+    coupling_transform as coupling_transform,
+    modified_mode_shapes as modified_mode_shapes,
+    rigid_body_interpolation as rigid_body_interpolation,
+    rigid_body_matrix as rigid_body_matrix,
+    table_6_2_example as table_6_2_example,
+    table_6_2_matrices as table_6_2_matrices,
+)
+from ._components.mesh import MeshFlank as MeshFlank, MeshModel as MeshModel
+from ._components.mesh_synthesis import (
+    ContactData as ContactData,
+    MeshFrames as MeshFrames,
+    flank_from_contact as flank_from_contact,
+    load_contact_data as load_contact_data,
+    mesh_from_contact_file as mesh_from_contact_file,
+    save_contact_data as save_contact_data,
+    spiral_bevel_mesh as spiral_bevel_mesh,
+    synthesise as synthesise_contact,  # noqa: F401
+)
+
+# --- components II (issue 5) ---
+from ._components.modal_id import (
+    Identification as Identification,
+    ModalModel as ModalModel,
+    efrf_sdof as efrf_sdof,
+    frf_error as frf_error,
+    identify_modes as identify_modes,
+    lsfd_residues as lsfd_residues,
+    receptance as receptance,
+    umpa_first_order as umpa_first_order,
+)
+from ._components.propshaft import (
+    PINION_FROM_SHAFT as PINION_FROM_SHAFT,
+    Propshaft as Propshaft,
+    UniversalJoint as UniversalJoint,
+    shaft_interface_to_pinion as shaft_interface_to_pinion,
+    table_7_1_propshaft as table_7_1_propshaft,
+)
+from ._components.reduction import reduce_to_torsional as reduce_to_torsional
+from ._components.shaft import (
+    ShaftBearingAssembly as ShaftBearingAssembly,
+    shaft_assembly_example as shaft_assembly_example,
+)
 from ._fourier import FourierSeries as FourierSeries, fit_samples as fit_samples
 from ._results import RESULTS as RESULTS
-from ._system import (
-    AbstractSystem as AbstractSystem,
-    Duffing as Duffing,
-    LinearSystem as LinearSystem,
-    Mathieu as Mathieu,
+from ._solvers.analysis import (
+    APERIODIC as APERIODIC,
+    IMPACT_NAMES as IMPACT_NAMES,
+    ResponseSummary as ResponseSummary,
+    detect_period as detect_period,
+    impact_class as impact_class,
+    period_label as period_label,
+    phase_plane as phase_plane,
+    poincare_points as poincare_points,
+    spectrum as spectrum,
+    summarise as summarise,
+    zero_one_test as zero_one_test,
 )
-from ._systems.torsional import (
-    DimensionalScales as DimensionalScales,
-    TorsionalGearPair as TorsionalGearPair,
-    backlash as backlash,
-)
+
 # --- core solvers (issue 2) ---
 from ._solvers.continuation import (
     BIFURCATION_LABELS as BIFURCATION_LABELS,
@@ -33,6 +100,24 @@ from ._solvers.hbm import (
     default_samples as default_samples,
     signal_statistics as signal_statistics,
     solve_hbm as solve_hbm,
+)
+from ._solvers.integrate import (
+    LyapunovResult as LyapunovResult,
+    SteadyState as SteadyState,
+    lyapunov_exponent as lyapunov_exponent,
+    scipy_reference as scipy_reference,
+    steady_state as steady_state,
+)
+from ._system import (
+    AbstractSystem as AbstractSystem,
+    Duffing as Duffing,
+    LinearSystem as LinearSystem,
+    Mathieu as Mathieu,
+)
+from ._systems.torsional import (
+    DimensionalScales as DimensionalScales,
+    TorsionalGearPair as TorsionalGearPair,
+    backlash as backlash,
 )
 
 # --- analysis (issue 3) ---
@@ -50,26 +135,6 @@ from ._workflows.subharmonics import (
     switch_at_period_doubling as switch_at_period_doubling,
     unstable_ranges as unstable_ranges,
 )
-from ._solvers.analysis import (
-    APERIODIC as APERIODIC,
-    IMPACT_NAMES as IMPACT_NAMES,
-    ResponseSummary as ResponseSummary,
-    detect_period as detect_period,
-    impact_class as impact_class,
-    period_label as period_label,
-    phase_plane as phase_plane,
-    poincare_points as poincare_points,
-    spectrum as spectrum,
-    summarise as summarise,
-    zero_one_test as zero_one_test,
-)
-from ._solvers.integrate import (
-    LyapunovResult as LyapunovResult,
-    SteadyState as SteadyState,
-    lyapunov_exponent as lyapunov_exponent,
-    scipy_reference as scipy_reference,
-    steady_state as steady_state,
-)
 from ._workflows.sweeps import (
     SweepResult as SweepResult,
     bifurcation_diagram as bifurcation_diagram,
@@ -77,72 +142,6 @@ from ._workflows.sweeps import (
     frequency_grid as frequency_grid,
     sequential_sweep as sequential_sweep,
 )
-
-# --- components I (issue 4) ---
-from ._components.beam import (
-    BeamModel as BeamModel,
-    BeamSection as BeamSection,
-    solid_section as solid_section,
-    timoshenko_beam_element as timoshenko_beam_element,
-    tube_section as tube_section,
-    uniform_beam as uniform_beam,
-)
-from ._components.bearing import (
-    RollingBearing as RollingBearing,
-    iso_line_contact_constant as iso_line_contact_constant,
-    table_bearing as table_bearing,
-)
-from ._components.shaft import (
-    ShaftBearingAssembly as ShaftBearingAssembly,
-    shaft_assembly_example as shaft_assembly_example,
-)
-from ._components.mesh import MeshFlank as MeshFlank, MeshModel as MeshModel
-from ._components.mesh_synthesis import (
-    ContactData as ContactData,
-    MeshFrames as MeshFrames,
-    flank_from_contact as flank_from_contact,
-    load_contact_data as load_contact_data,
-    mesh_from_contact_file as mesh_from_contact_file,
-    save_contact_data as save_contact_data,
-    spiral_bevel_mesh as spiral_bevel_mesh,
-    synthesise as synthesise_contact,
-)
-from ._components.reduction import reduce_to_torsional as reduce_to_torsional
-
-# --- components II (issue 5) ---
-from ._components.modal_id import (
-    Identification as Identification,
-    ModalModel as ModalModel,
-    efrf_sdof as efrf_sdof,
-    frf_error as frf_error,
-    identify_modes as identify_modes,
-    lsfd_residues as lsfd_residues,
-    receptance as receptance,
-    umpa_first_order as umpa_first_order,
-)
-from ._components.housing import (
-    HousingSubstructure as HousingSubstructure,
-    couple_direct as couple_direct,
-    couple_modal as couple_modal,
-    coupling_transform as coupling_transform,
-    modified_mode_shapes as modified_mode_shapes,
-    rigid_body_interpolation as rigid_body_interpolation,
-    rigid_body_matrix as rigid_body_matrix,
-    table_6_2_example as table_6_2_example,
-    table_6_2_matrices as table_6_2_matrices,
-)
-from ._components.craig_bampton import (
-    CraigBamptonModel as CraigBamptonModel,
-    craig_bampton as craig_bampton,
-)
-from ._components.propshaft import (
-    PINION_FROM_SHAFT as PINION_FROM_SHAFT,
-    Propshaft as Propshaft,
-    UniversalJoint as UniversalJoint,
-    shaft_interface_to_pinion as shaft_interface_to_pinion,
-    table_7_1_propshaft as table_7_1_propshaft,
-)
-
 from .presets import PRESETS as PRESETS, preset as preset, preset_names as preset_names
 
 

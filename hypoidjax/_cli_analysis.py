@@ -64,7 +64,9 @@ def _sweep(args) -> int:
         raise ValueError("--omega-min and --omega-max are required (or [solver] omega_min/omega_max)")
     grid = frequency_grid(omin, omax, args.step, args.direction)
     chunk = max(1, min(len(grid), args.chunk))
-    res = sequential_sweep(model, grid, **_integration_kwargs(args), chunk_size=chunk, callback=_Progress(f"sweep {args.direction}"))
+    res = sequential_sweep(
+        model, grid, **_integration_kwargs(args), chunk_size=chunk, callback=_Progress(f"sweep {args.direction}")
+    )
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = res.rows()
@@ -101,7 +103,9 @@ def _simulate(args) -> int:
     ss = steady_state(model, args.omega, **_integration_kwargs(args))
     progress(1, 2)
     s = summarise(ss.y, args.samples)
-    ly = lyapunov_exponent(model, args.omega, ss.y_final, n_periods=args.lyapunov_periods, rtol=args.rtol, atol=args.rtol)
+    ly = lyapunov_exponent(
+        model, args.omega, ss.y_final, n_periods=args.lyapunov_periods, rtol=args.rtol, atol=args.rtol
+    )
     progress(2, 2)
     ok = bool(ss.ok) and bool(ly.ok)
     period = period_label(s.period)
@@ -135,7 +139,9 @@ def _simulate(args) -> int:
         fig.tight_layout()
         fig.savefig(out / f"{name}.png", dpi=120)
         plt.close(fig)
-    print(f"simulate Ω={args.omega}: period {period}, impact {summary['impact']}, λ₁ = {summary['lyapunov']:.4g} -> {out}")
+    print(
+        f"simulate Ω={args.omega}: period {period}, impact {summary['impact']}, λ₁ = {summary['lyapunov']:.4g} -> {out}"
+    )
     return 0 if ok else 1
 
 

@@ -15,7 +15,18 @@ def _write_csv(path, branch):
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(
-            ["omega", "mean", "rms", "stable", "xmax", "xmin", "max_abs_multiplier", "bifurcation", "newton_iterations", "converged"]
+            [
+                "omega",
+                "mean",
+                "rms",
+                "stable",
+                "xmax",
+                "xmin",
+                "max_abs_multiplier",
+                "bifurcation",
+                "newton_iterations",
+                "converged",
+            ]
             + [f"x{j}" for j in range(ncoef)]
         )
         for i in range(len(d["omega"])):
@@ -36,7 +47,9 @@ def _write_csv(path, branch):
             )
 
 
-def run_frf(spec: str, out, *, harmonics=None, samples=None, subharmonic=None, omega_min=None, omega_max=None, max_points=None) -> dict:
+def run_frf(
+    spec: str, out, *, harmonics=None, samples=None, subharmonic=None, omega_min=None, omega_max=None, max_points=None
+) -> dict:
     """Compute and write the branch; returns the run record (also written as run.json)."""
     import hypoidjax as hj
     from hypoidjax.io.config import load_config

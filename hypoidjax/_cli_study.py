@@ -49,6 +49,19 @@ def run_study(name: str, out, quick: bool = False) -> dict:
     return summary
 
 
+def script_main(run, description: str | None = None) -> None:
+    """``python studies/NAME.py --out DIR [--quick]``: the same study without the CLI."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--quick", action="store_true", help="coarse, fast version")
+    a = ap.parse_args()
+    out = pathlib.Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(json.dumps(run(out, quick=a.quick), indent=2, default=float))
+
+
 def _cmd(args) -> int:
     run_study(args.name, args.out, quick=args.quick)
     print(f"study {args.name}: wrote {args.out}")

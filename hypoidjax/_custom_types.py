@@ -1,12 +1,10 @@
 """Type aliases used across hypoidjax (jaxtyping, checked only in tests)."""
 
-from typing import Union
-
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int, Real
 
 
-RealScalarLike = Union[float, int, Real[ArrayLike, ""]]
+RealScalarLike = float | int | Real[ArrayLike, ""]
 Scalar = Float[Array, ""]
 DOFVector = Float[Array, " ndof"]
 StateVector = Float[Array, " 2*ndof"]

@@ -126,8 +126,7 @@ def fit_samples(values, n_harmonics: int) -> FourierSeries:
     n = values.shape[0]
     if n < n_coeffs(n_harmonics):
         raise ValueError(
-            f"`fit_samples(n_harmonics={n_harmonics})` needs at least {n_coeffs(n_harmonics)} "
-            f"samples; got {n}."
+            f"`fit_samples(n_harmonics={n_harmonics})` needs at least {n_coeffs(n_harmonics)} samples; got {n}."
         )
     phase = 2 * np.pi * np.arange(n) / n
     e = basis(phase, n_harmonics)

@@ -95,13 +95,7 @@ class LinearSystem(AbstractSystem):
         return self.M
 
     def force(self, t, q, v, omega):
-        return (
-            self.f_cos * jnp.cos(omega * t)
-            + self.f_sin * jnp.sin(omega * t)
-            + self.f_mean
-            - self.C @ v
-            - self.K @ q
-        )
+        return self.f_cos * jnp.cos(omega * t) + self.f_sin * jnp.sin(omega * t) + self.f_mean - self.C @ v - self.K @ q
 
     def receptance(self, omega):
         """Complex amplitude of the response to ``f_cos - i f_sin`` (closed form)."""
@@ -127,9 +121,7 @@ class Duffing(AbstractSystem):
 
     def force(self, t, q, v, omega):
         x = q[0]
-        return jnp.stack(
-            [self.P * jnp.cos(omega * t) - self.c * v[0] - self.kappa * x - self.gamma * x**3]
-        )
+        return jnp.stack([self.P * jnp.cos(omega * t) - self.c * v[0] - self.kappa * x - self.gamma * x**3])
 
 
 class Mathieu(AbstractSystem):

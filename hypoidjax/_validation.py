@@ -70,11 +70,7 @@ def check_nonnegative(where, name, value):
 def check_int(where: str, name: str, value, minimum: int, expected: str | None = None) -> int:
     """Static integer options (harmonic count, samples, sub-harmonic order...)."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(
-            f"`{where}({name}=...)` got {value!r}; expected an integer >= {minimum}."
-        )
+        raise ValueError(f"`{where}({name}=...)` got {value!r}; expected an integer >= {minimum}.")
     if value < minimum:
-        raise ValueError(
-            f"`{where}({name}=...)` got {value!r}; expected {expected or f'an integer >= {minimum}'}."
-        )
+        raise ValueError(f"`{where}({name}=...)` got {value!r}; expected {expected or f'an integer >= {minimum}'}.")
     return int(value)

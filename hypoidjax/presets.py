@@ -143,6 +143,4 @@ def preset(name: str) -> TorsionalGearPair:
     try:
         return PRESETS[name][1]()
     except KeyError:
-        raise ValueError(
-            f"unknown preset {name!r}; expected one of: {', '.join(PRESETS)}"
-        ) from None
+        raise ValueError(f"unknown preset {name!r}; expected one of: {', '.join(PRESETS)}") from None

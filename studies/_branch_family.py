@@ -11,8 +11,14 @@ from hypoidjax.plotting import branches as bplot
 
 def settings(quick: bool) -> dict:
     """Discretisation of the studies: R = 8 quick, 16 full (the lead's converged value)."""
-    return dict(harmonics=8 if quick else 16, step=0.02, max_step=0.05 if quick else 0.03, max_points=1500,
-                max_turn_deg=60.0, min_step=1e-8)
+    return dict(
+        harmonics=8 if quick else 16,
+        step=0.02,
+        max_step=0.05 if quick else 0.03,
+        max_points=1500,
+        max_turn_deg=60.0,
+        min_step=1e-8,
+    )
 
 
 def period1(system, quick: bool, omega_min=0.2, omega_max=2.5):
@@ -109,20 +115,20 @@ def dump(out, summary: dict) -> dict:
 
 
 def main(run):
-    import argparse
+    from hypoidjax._cli_study import script_main
 
-    p = argparse.ArgumentParser()
-    p.add_argument("--out", required=True)
-    p.add_argument("--quick", action="store_true")
-    a = p.parse_args()
-    pathlib.Path(a.out).mkdir(parents=True, exist_ok=True)
-    print(json.dumps(run(pathlib.Path(a.out), quick=a.quick), indent=2, default=float))
+    script_main(run)
 
 
 def ni_settings(quick: bool) -> dict:
     """NI per point: transient and recorded excitation periods."""
-    return dict(n_transient=60 if quick else 300, n_record=12 if quick else 48, samples_per_period=64,
-                rtol=1e-8 if quick else 1e-9, atol=1e-8 if quick else 1e-9)
+    return dict(
+        n_transient=60 if quick else 300,
+        n_record=12 if quick else 48,
+        samples_per_period=64,
+        rtol=1e-8 if quick else 1e-9,
+        atol=1e-8 if quick else 1e-9,
+    )
 
 
 def sweep_up(system, quick: bool, lo=0.2, hi=2.5, step_full=0.01, step_quick=0.1):
@@ -147,9 +153,13 @@ def subharmonic_branches(system, p1, quick, lo=0.2, hi=2.5):
 def sub_facts(b) -> dict:
     d = b.to_numpy()
     i = int(np.argmax(d["rms"]))
-    return dict(omega_range=list(b.omega_range()), peak=dict(omega=float(d["omega"][i]), rms=float(d["rms"][i])),
-                unstable_ranges=[list(r) for r in b.unstable_ranges()],
-                stable_ranges=stable_ranges(d), bifurcations=b.bifurcations()[:40])
+    return dict(
+        omega_range=list(b.omega_range()),
+        peak=dict(omega=float(d["omega"][i]), rms=float(d["rms"][i])),
+        unstable_ranges=[list(r) for r in b.unstable_ranges()],
+        stable_ranges=stable_ranges(d),
+        bifurcations=b.bifurcations()[:40],
+    )
 
 
 def stable_ranges(d):
@@ -161,7 +171,7 @@ def stable_ranges(d):
             j = i
             while j + 1 < len(w) and st[j + 1]:
                 j += 1
-            out.append([float(min(w[i:j + 1])), float(max(w[i:j + 1]))])
+            out.append([float(min(w[i : j + 1])), float(max(w[i : j + 1]))])
             i = j + 1
         else:
             i += 1

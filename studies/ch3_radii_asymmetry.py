@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 
+
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import _branch_family as bf  # noqa: E402
 from ch3_radii_variation import increasing  # noqa: E402
@@ -61,8 +62,13 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     names = [f"ch3-radii-asymmetry-{r}" for r in VALUES]
     labels = [f"rp = rg = {r}" for r in VALUES]
     _, facts, checks = asymmetry_run(out, quick, names, labels, "Fig 3.5: radii asymmetry", "ch3-radii-asymmetry")
-    summary = dict(study="ch3-radii-asymmetry", quick=quick, cases=facts, checks=checks,
-                   text="only the double-sided impact range is affected; peak frequency rises with rp = rg")
+    summary = dict(
+        study="ch3-radii-asymmetry",
+        quick=quick,
+        cases=facts,
+        checks=checks,
+        text="only the double-sided impact range is affected; peak frequency rises with rp = rg",
+    )
     return bf.dump(out, summary)
 
 

@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 
+
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import _branch_family as bf  # noqa: E402
 
@@ -49,9 +50,15 @@ def variation_run(out, quick, names, labels, title, study, text):
 
 def run(out: pathlib.Path, quick: bool = False) -> dict:
     names = [f"ch3-radii-variation-{v}" for v in VALUES]
-    return variation_run(out, quick, names, [f"λ̃·2 = {v}" for v in VALUES], "Fig 3.4: radii variation",
-                         "ch3-radii-variation",
-                         "super-harmonic peaks at 0.5 and 0.33 grow with λ̃·2; primary peak value and frequency rise")
+    return variation_run(
+        out,
+        quick,
+        names,
+        [f"λ̃·2 = {v}" for v in VALUES],
+        "Fig 3.4: radii variation",
+        "ch3-radii-variation",
+        "super-harmonic peaks at 0.5 and 0.33 grow with λ̃·2; primary peak value and frequency rise",
+    )
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ frequency and the peak value of the primary resonance.
 import pathlib
 import sys
 
+
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import _branch_family as bf  # noqa: E402
 from ch3_radii_variation import variation_run  # noqa: E402
@@ -18,8 +19,15 @@ VALUES = (1, 2, 4, 6, 8)
 def run(out: pathlib.Path, quick: bool = False) -> dict:
     names = [f"ch3-stiffness-variation-{m}" for m in VALUES]
     labels = [f"(k̃2, k̃3) = ({-0.0405 * m:.4g}, {0.0294 * m:.4g})" for m in VALUES]
-    return variation_run(out, quick, names, labels, "Fig 3.6: mesh stiffness variation", "ch3-stiffness-variation",
-                         "super-harmonic peaks amplified; primary resonance frequency and peak value rise")
+    return variation_run(
+        out,
+        quick,
+        names,
+        labels,
+        "Fig 3.6: mesh stiffness variation",
+        "ch3-stiffness-variation",
+        "super-harmonic peaks amplified; primary resonance frequency and peak value rise",
+    )
 
 
 if __name__ == "__main__":

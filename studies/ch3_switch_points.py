@@ -43,8 +43,15 @@ def _period_map(system, ys, omega):
 
     def one(y):
         sol = dfx.diffeqsolve(
-            term, dfx.Dopri8(), 0.0, period, period / 200, y, args=omega,
-            stepsize_controller=dfx.PIDController(rtol=1e-11, atol=1e-11), max_steps=200_000,
+            term,
+            dfx.Dopri8(),
+            0.0,
+            period,
+            period / 200,
+            y,
+            args=omega,
+            stepsize_controller=dfx.PIDController(rtol=1e-11, atol=1e-11),
+            max_steps=200_000,
         )
         return sol.ys[-1]
 
@@ -86,25 +93,46 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
             i = int(np.argmax(d["rms"]))
             branches[(ratio, name)] = (pair, b)
             rows.append(
-                dict(ratio=ratio, convention=name, side_switch=side, g_switch=g,
-                     peak_omega=float(d["omega"][i]), peak_rms=float(d["rms"][i]),
-                     folds=[round(w, 5) for w in b.turning_points()],
-                     unstable_fraction=float(np.mean(~d["stable"])))
+                dict(
+                    ratio=ratio,
+                    convention=name,
+                    side_switch=side,
+                    g_switch=g,
+                    peak_omega=float(d["omega"][i]),
+                    peak_rms=float(d["rms"][i]),
+                    folds=[round(w, 5) for w in b.turning_points()],
+                    unstable_fraction=float(np.mean(~d["stable"])),
+                )
             )
     with open(out / "switch_points.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["ratio", "convention", "side_switch", "g_switch", "peak_omega", "peak_rms", "folds"])
         for row in rows:
-            w.writerow([row["ratio"], row["convention"], row["side_switch"], row["g_switch"],
-                        f"{row['peak_omega']:.6f}", f"{row['peak_rms']:.6f}", " ".join(map(str, row["folds"]))])
+            w.writerow(
+                [
+                    row["ratio"],
+                    row["convention"],
+                    row["side_switch"],
+                    row["g_switch"],
+                    f"{row['peak_omega']:.6f}",
+                    f"{row['peak_rms']:.6f}",
+                    " ".join(map(str, row["folds"])),
+                ]
+            )
 
     fig, axes = plt.subplots(1, len(ratios), figsize=(6 * len(ratios), 4), squeeze=False)
     for ax, ratio in zip(axes[0], ratios):
         for name in CONVENTIONS:
             plot_branch(ax, branches[(ratio, name)][1], "rms", label=name)
-        ax.set_yscale("log"); ax.set_xlim(0.3, 1.2); ax.set_title(f"rp = rg = {ratio}")
-        ax.set_xlabel("Ω"); ax.set_ylabel("RMS"); ax.legend()
-    fig.tight_layout(); fig.savefig(out / "switch_points.png", dpi=100); plt.close(fig)
+        ax.set_yscale("log")
+        ax.set_xlim(0.3, 1.2)
+        ax.set_title(f"rp = rg = {ratio}")
+        ax.set_xlabel("Ω")
+        ax.set_ylabel("RMS")
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "switch_points.png", dpi=100)
+    plt.close(fig)
 
     # Convergence in the blend width, text convention, largest asymmetry.
     width_rows = []
@@ -113,8 +141,15 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         bw = hj.continuation(pw, 0.2, 2.5, harmonics=r)
         dw = bw.to_numpy()
         k = int(np.argmax(dw["rms"]))
-        width_rows.append(dict(width=wd, ok=bool(bw.result == hj.RESULTS.successful), folds=[round(v, 5) for v in bw.turning_points()],
-                               peak_omega=float(dw["omega"][k]), peak_rms=float(dw["rms"][k])))
+        width_rows.append(
+            dict(
+                width=wd,
+                ok=bool(bw.result == hj.RESULTS.successful),
+                folds=[round(v, 5) for v in bw.turning_points()],
+                peak_omega=float(dw["omega"][k]),
+                peak_rms=float(dw["rms"][k]),
+            )
+        )
     sharp = baseline_pair(rp=ratios[-1], rg=ratios[-1])
     bs = hj.continuation(sharp, 0.2, 2.5, harmonics=r)
     sharp_end = {"result": str(bs.result), "last_omega": float(bs.omega[len(bs) - 1]), "points": len(bs)}
@@ -122,7 +157,11 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     # Saltation check on the text-convention branch of the largest asymmetry.
     pair, b = branches[(ratios[-1], "text (side -1, g 0)")]
     d = b.to_numpy()
-    picks = [int(np.argmax(d["rms"]))] if quick else list(np.linspace(5, len(d["omega"]) - 5, 6).astype(int)) + [int(np.argmax(d["rms"]))]
+    picks = (
+        [int(np.argmax(d["rms"]))]
+        if quick
+        else list(np.linspace(5, len(d["omega"]) - 5, 6).astype(int)) + [int(np.argmax(d["rms"]))]
+    )
     checks = []
     for i in picks:
         c, w = d["coeffs"][i], float(d["omega"][i])
@@ -134,15 +173,32 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         mu_sharp = np.max(np.abs(np.linalg.eigvals(_flow_monodromy(sharp, y0, w))))
         mu_hbm = np.max(np.abs(d["multipliers"][i]))
         impact = bool(d["xmin"][i] < 1.0)
-        checks.append(dict(omega=w, impact=impact, max_mu_hbm=float(mu_hbm), max_mu_flow=float(mu_flow),
-                           max_mu_flow_sharp=float(mu_sharp),
-                           stable_hbm=bool(mu_hbm <= 1 + 1e-6), stable_flow=bool(mu_flow <= 1 + 1e-6)))
+        checks.append(
+            dict(
+                omega=w,
+                impact=impact,
+                max_mu_hbm=float(mu_hbm),
+                max_mu_flow=float(mu_flow),
+                max_mu_flow_sharp=float(mu_sharp),
+                stable_hbm=bool(mu_hbm <= 1 + 1e-6),
+                stable_flow=bool(mu_flow <= 1 + 1e-6),
+            )
+        )
     with open(out / "floquet_check.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["omega", "impact", "max_mu_hbm", "max_mu_flow", "max_mu_flow_sharp", "stable_hbm", "stable_flow"])
         for ck in checks:
-            w.writerow([f"{ck['omega']:.6f}", ck["impact"], f"{ck['max_mu_hbm']:.6f}", f"{ck['max_mu_flow']:.6f}",
-                        f"{ck['max_mu_flow_sharp']:.6f}", ck["stable_hbm"], ck["stable_flow"]])
+            w.writerow(
+                [
+                    f"{ck['omega']:.6f}",
+                    ck["impact"],
+                    f"{ck['max_mu_hbm']:.6f}",
+                    f"{ck['max_mu_flow']:.6f}",
+                    f"{ck['max_mu_flow_sharp']:.6f}",
+                    ck["stable_hbm"],
+                    ck["stable_flow"],
+                ]
+            )
 
     def spread(ratio, key):
         vals = [row[key] for row in rows if row["ratio"] == ratio]
@@ -167,10 +223,6 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
 
 
 if __name__ == "__main__":
-    import argparse
+    from hypoidjax._cli_study import script_main
 
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--out", default="studies/out/ch3-switch-points")
-    ap.add_argument("--quick", action="store_true")
-    a = ap.parse_args()
-    print(json.dumps(run(pathlib.Path(a.out), a.quick), indent=2))
+    script_main(run, __doc__)

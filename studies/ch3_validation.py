@@ -9,11 +9,13 @@ import sys
 
 import numpy as np
 
+
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import _branch_family as bf  # noqa: E402
 
 import hypoidjax as hj  # noqa: E402
 from hypoidjax.plotting import branches as bplot  # noqa: E402
+
 
 TEXT = dict(turning_points=[0.8064, 0.7116], peak_omega=0.8439)
 
@@ -69,8 +71,11 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         single_sided_omega=facts["single_sided_omega"],
         double_sided_omega=facts["double_sided_omega"],
         unstable_doubling=facts["unstable_doubling"],
-        hbm_vs_ni=dict(n=len(errs), max_rel_rms_error=float(max(errs)) if errs else None,
-                       median_rel_rms_error=float(np.median(errs)) if errs else None),
+        hbm_vs_ni=dict(
+            n=len(errs),
+            max_rel_rms_error=float(max(errs)) if errs else None,
+            median_rel_rms_error=float(np.median(errs)) if errs else None,
+        ),
         ni_period1_points=int(np.sum(np.asarray(up.period) == 1) + np.sum(np.asarray(down.period) == 1)),
     )
     return bf.dump(out, summary)

@@ -10,11 +10,13 @@ import sys
 
 import numpy as np
 
+
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import _branch_family as bf  # noqa: E402
 
 import hypoidjax as hj  # noqa: E402
 from hypoidjax.plotting import branches as bplot  # noqa: E402
+
 
 TEXT_CLASSES = {
     "0.45": dict(period=1, impact="none"),
@@ -34,8 +36,17 @@ def classify(system, omega, quick, y0=None):
     s = summarise(ss.y, kw["samples_per_period"])
     ly = lyapunov_exponent(system, omega, ss.y_final, n_periods=40 if quick else 300)
     freq, amp = spectrum(ss.y[:, 0], kw["samples_per_period"], omega)
-    return ss, dict(period=period_label(s.period), impact=IMPACT_NAMES[int(s.impact)],
-                    lyapunov=float(ly.exponent), rms=float(s.rms), mean=float(s.mean)), (freq, amp)
+    return (
+        ss,
+        dict(
+            period=period_label(s.period),
+            impact=IMPACT_NAMES[int(s.impact)],
+            lyapunov=float(ly.exponent),
+            rms=float(s.rms),
+            mean=float(s.mean),
+        ),
+        (freq, amp),
+    )
 
 
 def motion_figure(path, ss, spec, title):
@@ -59,7 +70,6 @@ def motion_figure(path, ss, spec, title):
 def run(out: pathlib.Path, quick: bool = False) -> dict:
     out = pathlib.Path(out)
     system = hj.preset("ch4-baseline")
-    from hypoidjax._solvers.integrate import steady_state
     from hypoidjax._workflows.subharmonics import branch_from_state
 
     p1 = bf.period1(system, quick)
@@ -73,8 +83,11 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         motions[w] = ss
         motion_figure(out / f"motion_{w:g}.png", ss, spec, f"Ω = {w:g}: period {c['period']}, {c['impact']} impact")
     # Period-3 branch from the NI state at 1.75 (and a period-2 one from 0.95 if switching missed it).
-    p3 = branch_from_state(system, 1.75, motions[1.75].y, 64, 3, 0.2, 2.5, harmonics=3 * r, **kw) \
-        if classes["1.75"]["period"] == 3 else None
+    p3 = (
+        branch_from_state(system, 1.75, motions[1.75].y, 64, 3, 0.2, 2.5, harmonics=3 * r, **kw)
+        if classes["1.75"]["period"] == 3
+        else None
+    )
     if not any(b.omega_range()[0] <= 0.95 <= b.omega_range()[1] for b in p2) and classes["0.95"]["period"] == 2:
         b = branch_from_state(system, 0.95, motions[0.95].y, 64, 2, 0.2, 2.5, harmonics=2 * r, **kw)
         if b is not None:
@@ -82,9 +95,12 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     sweep = bf.sweep_up(system, quick, step_full=0.01, step_quick=0.1)
     # Fig 4.1: all branches and NI; Fig 4.2: bifurcation diagram.
     fig, ax = bplot.figure(1, 1, size=(8, 5))
-    bplot.branch_axes(ax[0, 0], [p1] + p2 + ([p3] if p3 else []),
-                      labels=["period 1"] + ["period 2"] * len(p2) + (["period 3"] if p3 else []),
-                      colors=["C0"] + ["C1"] * len(p2) + ["C2"])
+    bplot.branch_axes(
+        ax[0, 0],
+        [p1] + p2 + ([p3] if p3 else []),
+        labels=["period 1"] + ["period 2"] * len(p2) + (["period 3"] if p3 else []),
+        colors=["C0"] + ["C1"] * len(p2) + ["C2"],
+    )
     bplot.ni_points(ax[0, 0], sweep.omega, sweep.rms, "NI sweep up", color="k")
     ax[0, 0].set_title("Fig 4.1: baseline HBM branches and NI")
     bplot.save(fig, out / "fig4_1.png")
@@ -116,13 +132,17 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         harmonics=r,
         classes=classes,
         text_classes=TEXT_CLASSES,
-        matches_text={k: classes[k]["period"] == TEXT_CLASSES[k]["period"] and classes[k]["impact"] == TEXT_CLASSES[k]["impact"]
-                      for k in classes},
+        matches_text={
+            k: classes[k]["period"] == TEXT_CLASSES[k]["period"] and classes[k]["impact"] == TEXT_CLASSES[k]["impact"]
+            for k in classes
+        },
         hbm_stable_at=hbm_stable,
         period1=bf.branch_facts(p1),
         period2=[bf.sub_facts(b) for b in p2],
         period3=bf.sub_facts(p3) if p3 else None,
-        sweep_class_changes=[float(x) for x in __import__("hypoidjax._workflows.sweeps", fromlist=["x"]).class_changes(sweep)],
+        sweep_class_changes=[
+            float(x) for x in __import__("hypoidjax._workflows.sweeps", fromlist=["x"]).class_changes(sweep)
+        ],
     )
     return bf.dump(out, summary)
 

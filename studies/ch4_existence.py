@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 
+
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import _branch_family as bf  # noqa: E402
 
@@ -28,8 +29,13 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     values = [0.1, 0.5] if quick else [0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]
     fam = {"load": [baseline_pair(Tp=v) for v in values], "te": [baseline_pair(e_sin=-v) for v in values]}
     s = bf.settings(quick)
-    kw = dict(harmonics=s["harmonics"], continuation_kw={k: v for k, v in s.items() if k != "harmonics"},
-              ni_omegas=frequency_grid(0.3, 2.4, 0.3 if quick else 0.05, "up"), ni_kw=bf.ni_settings(quick), period3=not quick)
+    kw = dict(
+        harmonics=s["harmonics"],
+        continuation_kw={k: v for k, v in s.items() if k != "harmonics"},
+        ni_omegas=frequency_grid(0.3, 2.4, 0.3 if quick else 0.05, "up"),
+        ni_kw=bf.ni_settings(quick),
+        period3=not quick,
+    )
     summary = dict(study="ch4-existence", quick=quick, values=values)
     fig, ax = bplot.figure(2, 2)
     rows = []

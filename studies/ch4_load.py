@@ -8,8 +8,10 @@ T̃p = 0.5: period 1 → double-sided period 2 → single-sided → period 1 (no
 import pathlib
 import sys
 
+
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import _branch_family as bf  # noqa: E402
+
 
 TEXT_JUMPS = {"ch4-load-0.3": [1.22, 1.42, 1.48, 1.88, 2.0], "ch4-load-0.5": None}
 
@@ -31,9 +33,15 @@ def jumps_study(out, quick, names, text_jumps, study, title):
         sweep = bf.sweep_up(system, quick, lo=0.5, step_full=0.01, step_quick=0.1)
         jumps = sorted(float(x) for x in class_changes(sweep))
         seq = [(float(w), str(r["period"]), r["impact"]) for w, r in zip(np.asarray(sweep.omega), sweep.rows())]
-        cases[n] = dict(period1=bf.branch_facts(p1), period2=[bf.sub_facts(b) for b in p2], jumps=jumps,
-                        classes_up=[c for i, c in enumerate(seq) if i == 0 or c[1:] != seq[i - 1][1:]])
-        bplot.branch_axes(ax[0, k], [p1] + p2, labels=["period 1"] + ["period 2"] * len(p2), colors=["C0"] + ["C1"] * len(p2))
+        cases[n] = dict(
+            period1=bf.branch_facts(p1),
+            period2=[bf.sub_facts(b) for b in p2],
+            jumps=jumps,
+            classes_up=[c for i, c in enumerate(seq) if i == 0 or c[1:] != seq[i - 1][1:]],
+        )
+        bplot.branch_axes(
+            ax[0, k], [p1] + p2, labels=["period 1"] + ["period 2"] * len(p2), colors=["C0"] + ["C1"] * len(p2)
+        )
         ax[0, k].set_title(n)
         bplot.bifurcation_axes(ax[1, k], sweep.omega, np.asarray(sweep.poincare)[..., 0])
         rows += bf.branch_rows(f"{n}/period-1", p1)
@@ -44,7 +52,9 @@ def jumps_study(out, quick, names, text_jumps, study, title):
     bplot.save(ax[0, 0].figure, out / "branches_and_bifurcation.png")
     bf.write_csv(out / "branches.csv", rows)
     bf.write_csv(out / "sweep_up.csv", srows)
-    summary = dict(study=study, quick=quick, jumps={n: cases[n]["jumps"] for n in names}, text_jumps=text_jumps, cases=cases)
+    summary = dict(
+        study=study, quick=quick, jumps={n: cases[n]["jumps"] for n in names}, text_jumps=text_jumps, cases=cases
+    )
     return bf.dump(out, summary)
 
 

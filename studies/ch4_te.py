@@ -7,9 +7,11 @@ period 2 at 1.84 → period 1 at 1.94. |ẽ3| = 0.115: period 1 → double-sided
 import pathlib
 import sys
 
+
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import _branch_family as bf  # noqa: E402
 from ch4_load import jumps_study  # noqa: E402
+
 
 TEXT_JUMPS = {"ch4-te-0.225": [0.99, 1.21, 1.84, 1.94], "ch4-te-0.115": None}
 

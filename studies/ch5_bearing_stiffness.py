@@ -9,7 +9,6 @@
   (see `hypoidjax._components.bearing.calibrate_to_band`), applied unchanged to bearings 2-4.
 """
 
-import argparse
 import csv
 import json
 import pathlib
@@ -65,14 +64,16 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     plt.close(fig)
     summary["assumptions"] = {
         "iso_axial": "ISO/TS 16281 K_n = 35948 L^(8/9) N/mm^(10/9) with the table's roller length, the "
-                     "table's axial preload only; displacement solved by Newton at cage angle 0 and held "
-                     "(the text: only the orbital position varies). Pure axial load loads every roller "
-                     "equally, so k_xx is constant over the orbit.",
-        "calibrated": (f"a radial load Fr = {cal['radial_to_axial']:.4f} x axial preload along +x (for bearing 1: "
-                       f"{cal['radial_to_axial'] * 2500:.0f} N; the text states none) and an effective roller length "
-                       f"{cal['length_factor']:.4f} x the table's (crowning/edge relief), both fitted so that bearing 1's "
-                       "k_xx over 0-30 deg spans exactly 2510-2550 kN/mm; the same two factors are applied to "
-                       "bearings 2-4. Zero clearance, no tilt, zero radial load elsewhere."),
+        "table's axial preload only; displacement solved by Newton at cage angle 0 and held "
+        "(the text: only the orbital position varies). Pure axial load loads every roller "
+        "equally, so k_xx is constant over the orbit.",
+        "calibrated": (
+            f"a radial load Fr = {cal['radial_to_axial']:.4f} x axial preload along +x (for bearing 1: "
+            f"{cal['radial_to_axial'] * 2500:.0f} N; the text states none) and an effective roller length "
+            f"{cal['length_factor']:.4f} x the table's (crowning/edge relief), both fitted so that bearing 1's "
+            "k_xx over 0-30 deg spans exactly 2510-2550 kN/mm; the same two factors are applied to "
+            "bearings 2-4. Zero clearance, no tilt, zero radial load elsewhere."
+        ),
         **cal,
     }
     summary["text"] = {"1": {"min": 2510e6, "max": 2550e6}}
@@ -81,8 +82,6 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--quick", action="store_true")
-    a = ap.parse_args()
-    print(json.dumps(run(pathlib.Path(a.out), a.quick), indent=2))
+    from hypoidjax._cli_study import script_main
+
+    script_main(run, __doc__)

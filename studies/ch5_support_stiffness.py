@@ -7,7 +7,6 @@ bearing), ``support_over_pass.png`` and ``summary.json``. Models as in ch5-beari
 ``iso_axial`` (constant in time) and ``calibrated`` (time-varying).
 """
 
-import argparse
 import csv
 import json
 import pathlib
@@ -32,8 +31,10 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     n = 5 if quick else 41
     cal = calibrate_to_band(1, n_bisect=22 if quick else 45)
-    models = {"iso_axial": dict(), "calibrated": dict(length_factor=cal["length_factor"],
-                                                      radial_to_axial=cal["radial_to_axial"])}
+    models = {
+        "iso_axial": dict(),
+        "calibrated": dict(length_factor=cal["length_factor"], radial_to_axial=cal["radial_to_axial"]),
+    }
     matrices, summary, rows = {}, {}, []
     fig, axes = plt.subplots(2, 2, figsize=(10, 6))
     for bi, body in enumerate(("pinion", "gear")):
@@ -49,8 +50,14 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
                 "min_over_pass": Ks.min(0).tolist(),
                 "max_over_pass": Ks.max(0).tolist(),
             }
-            diag = {LABELS[j]: {"mean": float(Ks[:, j, j].mean()), "min": float(Ks[:, j, j].min()),
-                                "max": float(Ks[:, j, j].max())} for j in range(5)}
+            diag = {
+                LABELS[j]: {
+                    "mean": float(Ks[:, j, j].mean()),
+                    "min": float(Ks[:, j, j].min()),
+                    "max": float(Ks[:, j, j].max()),
+                }
+                for j in range(5)
+            }
             summary.setdefault(body, {})[model] = {
                 "diagonal": diag,
                 "x_thy_coupling": float(K0[0, 4]),
@@ -68,19 +75,26 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     fig.tight_layout()
     fig.savefig(out / "support_over_pass.png", dpi=120)
     plt.close(fig)
-    (out / "support_matrices.json").write_text(json.dumps(
-        {"units": "N/m (translations), N (translation-rotation), N m/rad (rotations); order x, y, z, "
-                  "thx, thy, thz; spin (thz) row and column zero (free spin)", **matrices}, indent=1))
+    (out / "support_matrices.json").write_text(
+        json.dumps(
+            {
+                "units": "N/m (translations), N (translation-rotation), N m/rad (rotations); order x, y, z, "
+                "thx, thy, thz; spin (thz) row and column zero (free spin)",
+                **matrices,
+            },
+            indent=1,
+        )
+    )
     with (out / "support_over_pass.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["body", "model", "shaft_angle_deg"] + [f"k_{lab}{lab}" for lab in LABELS[:5]])
         w.writerows(rows)
     summary["assumptions"] = {
         "shaft": f"solid steel shaft, diameters {DEFAULT_SHAFT_DIAMETER} m (not given by the text), "
-                 "Timoshenko elements, 4 per span; spans reference->near bearing->far bearing "
-                 "(14, 130 mm pinion; 19, 180 mm gear, Fig 5.5)",
+        "Timoshenko elements, 4 per span; spans reference->near bearing->far bearing "
+        "(14, 130 mm pinion; 19, 180 mm gear, Fig 5.5)",
         "bearings": "near bearing takes +z thrust, far bearing mounted opposed; each at its table axial "
-                    "load, rigid housing; calibrated model as in ch5-bearing-stiffness",
+        "load, rigid housing; calibrated model as in ch5-bearing-stiffness",
         "spin": "all spin DOFs removed before condensation (decoupled exactly); zero spin row/column",
         **cal,
     }
@@ -89,8 +103,6 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--quick", action="store_true")
-    a = ap.parse_args()
-    print(json.dumps(run(pathlib.Path(a.out), a.quick), indent=2))
+    from hypoidjax._cli_study import script_main
+
+    script_main(run, __doc__)

@@ -16,7 +16,6 @@ Writes ``poles.csv`` (mode, identified noise-free, truth, identified noisy), ``f
 ``summary.json``.
 """
 
-import argparse
 import csv
 import json
 import pathlib
@@ -82,8 +81,17 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         rows.append([r + 1, fc, zc, true_f[r], true_z[r], fn, zn])
     with open(out / "poles.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["mode", "freq_hz", "damping_ratio", "true_freq_hz", "true_damping_ratio",
-                    "noisy_freq_hz", "noisy_damping_ratio"])
+        w.writerow(
+            [
+                "mode",
+                "freq_hz",
+                "damping_ratio",
+                "true_freq_hz",
+                "true_damping_ratio",
+                "noisy_freq_hz",
+                "noisy_damping_ratio",
+            ]
+        )
         w.writerows(rows)
 
     rec = {}
@@ -100,7 +108,9 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     fig, ax = plt.subplots(figsize=(7, 4.2))
     synth = np.asarray(noisy.model.frf(f))
     for o, i, c in ((3 * 8 + 1, 0, "C0"), (3 * 10, 1, "C1"), (3 * 12 + 2, 2, "C2"), (0, 1, "C3")):
-        ax.semilogy(f, np.abs(Hn[:, o, i]), c, lw=0.8, alpha=0.6, label=f"data: resp. {o // 3 + 1}{'xyz'[o % 3]}, input {i + 1}")
+        ax.semilogy(
+            f, np.abs(Hn[:, o, i]), c, lw=0.8, alpha=0.6, label=f"data: resp. {o // 3 + 1}{'xyz'[o % 3]}, input {i + 1}"
+        )
         ax.semilogy(f, np.abs(synth[:, o, i]), "k--", lw=0.8)
     ax.plot([], [], "k--", label="synthesised (identified, 1 % noise)")
     ax.set(xlabel="Frequency (Hz)", ylabel="Receptance (m/N)", title="Table 6.2 housing FRFs (cf. Fig 6.3)")
@@ -173,15 +183,16 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
             max_freq_rel_err=float(np.max(np.abs(np.asarray(text_band.model.frequencies_hz) / tb_true - 1))),
         ),
         text_damping_range_percent=[4.4, 5.2],
-        identified_damping_range_percent_noisy=[float(100 * noisy.model.zeta.min()), float(100 * noisy.model.zeta.max())],
+        identified_damping_range_percent_noisy=[
+            float(100 * noisy.model.zeta.min()),
+            float(100 * noisy.model.zeta.max()),
+        ],
     )
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="studies/out/ch6_housing_identification")
-    p.add_argument("--quick", action="store_true")
-    a = p.parse_args()
-    print(json.dumps(run(pathlib.Path(a.out), a.quick), indent=2))
+    from hypoidjax._cli_study import script_main
+
+    script_main(run, __doc__)

@@ -12,7 +12,6 @@ Writes ``modes.csv`` (theory, radius, boundary, mode, freq_hz), ``cb_convergence
 ``fifth_bending.png``, ``cb_convergence.png``, ``mode_shapes.png`` and ``summary.json``.
 """
 
-import argparse
 import csv
 import json
 import pathlib
@@ -93,8 +92,11 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     fig, ax = plt.subplots(figsize=(6, 4))
     for m in range(5):
         ax.semilogy(conv[:, 0], rel[:, m], "o-", label=f"bending mode {m + 1}")
-    ax.set(xlabel="fixed-interface modes kept (both planes)", ylabel="relative frequency error",
-           title="Craig-Bampton convergence (free-free shaft)")
+    ax.set(
+        xlabel="fixed-interface modes kept (both planes)",
+        ylabel="relative frequency error",
+        title="Craig-Bampton convergence (free-free shaft)",
+    )
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "cb_convergence.png", dpi=120)
@@ -106,7 +108,11 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         v = V[:, m] / np.abs(V[:, m]).max()
         ax.plot(z, v, label=f"{fz[m]:.0f} Hz")
     ax.axvline(0.4, color="0.7", ls=":")
-    ax.set(xlabel="position from far end (m)", ylabel="ux (normalised)", title="Free-free bending shapes (Timoshenko, outer radius)")
+    ax.set(
+        xlabel="position from far end (m)",
+        ylabel="ux (normalised)",
+        title="Free-free bending shapes (Timoshenko, outer radius)",
+    )
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "mode_shapes.png", dpi=120)
@@ -132,8 +138,6 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="studies/out/ch7_propshaft_modes")
-    p.add_argument("--quick", action="store_true")
-    a = p.parse_args()
-    print(json.dumps(run(pathlib.Path(a.out), a.quick), indent=2))
+    from hypoidjax._cli_study import script_main
+
+    script_main(run, __doc__)

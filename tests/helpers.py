@@ -43,8 +43,15 @@ def flow_monodromy(system, y0, omega, period, eps=1e-6, rtol=1e-11):
 
         def one(y):
             sol = dfx.diffeqsolve(
-                term, dfx.Dopri8(), 0.0, period, period / 200, y, args=omega,
-                stepsize_controller=dfx.PIDController(rtol=rtol, atol=rtol), max_steps=100_000,
+                term,
+                dfx.Dopri8(),
+                0.0,
+                period,
+                period / 200,
+                y,
+                args=omega,
+                stepsize_controller=dfx.PIDController(rtol=rtol, atol=rtol),
+                max_steps=100_000,
             )
             return sol.ys[-1]
 

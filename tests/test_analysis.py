@@ -11,7 +11,13 @@ import hypoidjax as hj
 
 CH4_OMEGAS = (0.45, 0.95, 1.18, 1.61, 1.75)
 # The text (section 4.3, sweep up): (period, impact) at each Ω.
-TEXT_CLASSES = {0.45: (1, "none"), 0.95: (2, "double"), 1.18: ("aperiodic", "double"), 1.61: (6, None), 1.75: (3, "double")}
+TEXT_CLASSES = {
+    0.45: (1, "none"),
+    0.95: (2, "double"),
+    1.18: ("aperiodic", "double"),
+    1.61: (6, None),
+    1.75: (3, "double"),
+}
 SPP = 64
 
 
@@ -36,7 +42,13 @@ def test_ch4_motion_classes(ch4_states):
     print("ours:", found, "\ntext:", TEXT_CLASSES)
     # Ours agree with the text at all five frequencies (the text gives no impact class at
     # 1.61; ours is double-sided).
-    assert found == {0.45: (1, "none"), 0.95: (2, "double"), 1.18: ("aperiodic", "double"), 1.61: (6, "double"), 1.75: (3, "double")}
+    assert found == {
+        0.45: (1, "none"),
+        0.95: (2, "double"),
+        1.18: ("aperiodic", "double"),
+        1.61: (6, "double"),
+        1.75: (3, "double"),
+    }
     assert bool(jnp.all(states.ok))
 
 

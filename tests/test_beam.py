@@ -39,18 +39,29 @@ def test_element_symmetric_and_rigid_body_modes():
         v[[d, d + 6]] = 1.0
         rb.append(v)
     # rotation θy about node 1: ux = +θy z at node 2 (dux/dz = +θy)
-    v = np.zeros(12); v[[TY, 6 + TY]] = 1.0; v[6 + UX] = L; rb.append(v)
+    v = np.zeros(12)
+    v[[TY, 6 + TY]] = 1.0
+    v[6 + UX] = L
+    rb.append(v)
     # rotation θx: uy = -θx z
-    v = np.zeros(12); v[[TX, 6 + TX]] = 1.0; v[6 + UY] = -L; rb.append(v)
-    v = np.zeros(12); v[[TZ, 6 + TZ]] = 1.0; rb.append(v)
+    v = np.zeros(12)
+    v[[TX, 6 + TX]] = 1.0
+    v[6 + UY] = -L
+    rb.append(v)
+    v = np.zeros(12)
+    v[[TZ, 6 + TZ]] = 1.0
+    rb.append(v)
     for v in rb:
         np.testing.assert_allclose(K @ v, 0.0, atol=1e-6 * float(jnp.abs(K).max()))
     # the wrong sign is not a rigid-body mode
-    v = np.zeros(12); v[[TY, 6 + TY]] = 1.0; v[6 + UX] = -L
+    v = np.zeros(12)
+    v[[TY, 6 + TY]] = 1.0
+    v[6 + UX] = -L
     assert np.linalg.norm(K @ v) > 1e-3 * float(jnp.abs(K).max())
     # consistent mass: total translational mass in each direction is ρAL
     for d in range(3):
-        u = np.zeros(12); u[[d, d + 6]] = 1.0
+        u = np.zeros(12)
+        u[[d, d + 6]] = 1.0
         np.testing.assert_allclose(u @ M @ u, RHO * sec.area * L, rtol=1e-12)
 
 
@@ -87,8 +98,7 @@ def test_simply_supported_midspan(timoshenko):
     L, P, n = 1.2, 500.0, 8
     sec = solid_section(0.04)
     beam = uniform_beam(L, sec, n, euler_bernoulli=not timoshenko)
-    fixed = [beam.dof(0, UX), beam.dof(0, UY), beam.dof(0, UZ), beam.dof(0, TZ),
-             beam.dof(n, UX), beam.dof(n, UY)]
+    fixed = [beam.dof(0, UX), beam.dof(0, UY), beam.dof(0, UZ), beam.dof(0, TZ), beam.dof(n, UX), beam.dof(n, UY)]
     f = np.zeros(beam.ndof)
     f[beam.dof(n // 2, UX)] = P
     x = beam.static_deflection(f, fixed)
@@ -103,7 +113,8 @@ def test_euler_bernoulli_limit():
         tip = []
         for eb in (True, False):
             beam = uniform_beam(L, sec, 4, euler_bernoulli=eb)
-            f = np.zeros(beam.ndof); f[beam.dof(4, UX)] = 1.0
+            f = np.zeros(beam.ndof)
+            f[beam.dof(4, UX)] = 1.0
             tip.append(float(beam.static_deflection(f, clamped(beam))[beam.dof(4, UX)]))
         rel = abs(tip[1] - tip[0]) / tip[0]
         assert (rel < 1e-4) if close else (rel > 1e-2)
@@ -133,7 +144,8 @@ def test_stepped_and_differentiable():
     K, M = beam.assemble()
     assert K.shape == (18, 18)
     # stepped cantilever tip deflection, EB + shear, from the two segments in series
-    f = np.zeros(18); f[beam.dof(2, UX)] = 1.0
+    f = np.zeros(18)
+    f[beam.dof(2, UX)] = 1.0
     tip = beam.static_deflection(f, clamped(beam))[beam.dof(2, UX)]
     assert tip > 0
 

@@ -50,8 +50,13 @@ def test_jacobian_against_finite_differences(loaded):
     d = d.at[3].set(1e-5).at[4].set(-2e-5)
     K = np.asarray(b.stiffness(d, 0.05))
     h = np.array([1e-10, 1e-10, 1e-10, 1e-8, 1e-8])
-    fd = np.stack([(b.load(d + h[i] * np.eye(5)[i], 0.05) - b.load(d - h[i] * np.eye(5)[i], 0.05)) / (2 * h[i])
-                   for i in range(5)], axis=1)
+    fd = np.stack(
+        [
+            (b.load(d + h[i] * np.eye(5)[i], 0.05) - b.load(d - h[i] * np.eye(5)[i], 0.05)) / (2 * h[i])
+            for i in range(5)
+        ],
+        axis=1,
+    )
     np.testing.assert_allclose(K, fd, rtol=1e-5, atol=1e-6 * np.abs(K).max())
 
 

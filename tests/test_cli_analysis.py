@@ -12,8 +12,25 @@ FAST = ["--transient", "60", "--record", "12", "--samples", "32"]
 
 
 def test_sweep_writes_csv_and_plot(tmp_path, capsys):
-    rc = main(["sweep", "ch3-baseline", "--direction", "down", "--omega-min", "0.4", "--omega-max", "0.6",
-               "--step", "0.1", "--chunk", "2", "--out", str(tmp_path), *FAST])
+    rc = main(
+        [
+            "sweep",
+            "ch3-baseline",
+            "--direction",
+            "down",
+            "--omega-min",
+            "0.4",
+            "--omega-max",
+            "0.6",
+            "--step",
+            "0.1",
+            "--chunk",
+            "2",
+            "--out",
+            str(tmp_path),
+            *FAST,
+        ]
+    )
     assert rc == 0
     lines = (tmp_path / "sweep.csv").read_text().splitlines()
     assert lines[0].startswith("omega,mean,rms,xmax,xmin,period,impact")
@@ -25,7 +42,9 @@ def test_sweep_writes_csv_and_plot(tmp_path, capsys):
 
 
 def test_simulate_writes_summary_and_figures(tmp_path):
-    rc = main(["simulate", "ch3-baseline", "--omega", "0.45", "--lyapunov-periods", "20", "--out", str(tmp_path), *FAST])
+    rc = main(
+        ["simulate", "ch3-baseline", "--omega", "0.45", "--lyapunov-periods", "20", "--out", str(tmp_path), *FAST]
+    )
     assert rc == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     assert {"period", "impact", "mean", "rms", "lyapunov"} <= set(s)

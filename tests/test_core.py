@@ -274,7 +274,10 @@ def test_structured_jacobian_equals_autodiff_of_residual(baseline_branch):
 def test_expm_batch_matches_scipy_pade():
     from hypoidjax._solvers.floquet import expm_batch
 
-    a = jnp.asarray(np.random.default_rng(2).normal(size=(6, 4, 4))) * jnp.asarray([0.01, 0.1, 1, 3, 10, 30])[:, None, None]
+    a = (
+        jnp.asarray(np.random.default_rng(2).normal(size=(6, 4, 4)))
+        * jnp.asarray([0.01, 0.1, 1, 3, 10, 30])[:, None, None]
+    )
     ref = jax.vmap(jax.scipy.linalg.expm)(a)
     for k in range(6):
         got = expm_batch(a[k : k + 1])[0]
@@ -289,9 +292,9 @@ def _state_at_zero(c, w):
 def test_floquet_with_switch_splitting_matches_the_exact_flow_map(baseline_branch):
     """Impacts make the variational equation jump; splitting at the crossings (and saltation
     where the field jumps) must reproduce finite differences of the exact period map."""
+    import equinox as eqx
     from helpers import flow_monodromy
 
-    import equinox as eqx
     from hypoidjax.presets import baseline_pair
 
     p = hj.preset("ch3-baseline")
@@ -312,5 +315,11 @@ def test_floquet_with_switch_splitting_matches_the_exact_flow_map(baseline_branc
     assert float(hj.signal_statistics(hb, sol.coeffs)[3]) < -1  # double-sided impact: crosses both switches
     got = float(jnp.max(jnp.abs(hj.floquet(asym, hb, sol.coeffs, 0.86).multipliers)))
     sharp = asym.variational_model()
-    ref = np.max(np.abs(np.linalg.eigvals(flow_monodromy(sharp, _state_at_zero(np.asarray(sol.coeffs), 0.86), 0.86, 2 * np.pi / 0.86))))
+    ref = np.max(
+        np.abs(
+            np.linalg.eigvals(
+                flow_monodromy(sharp, _state_at_zero(np.asarray(sol.coeffs), 0.86), 0.86, 2 * np.pi / 0.86)
+            )
+        )
+    )
     assert abs(got - ref) < 1e-2 * ref

@@ -1,7 +1,6 @@
 """Craig-Bampton reduction (eqs 7.1-7.4): exact with all modes, convergent, loads, damping."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
@@ -62,7 +61,9 @@ def test_static_constraint_modes_and_interface_identity():
     interior = [i for i in range(12) if i not in b]
     assert np.allclose(F[interior], 0, atol=1e-6)
     # Reduced stiffness of the constraint modes is the Guyan (static) condensation.
-    Kbb = K[np.ix_(b, b)] - K[np.ix_(b, interior)] @ np.linalg.solve(K[np.ix_(interior, interior)], K[np.ix_(interior, b)])
+    Kbb = K[np.ix_(b, b)] - K[np.ix_(b, interior)] @ np.linalg.solve(
+        K[np.ix_(interior, interior)], K[np.ix_(interior, b)]
+    )
     assert np.allclose(np.asarray(cb.K)[:2, :2], Kbb)
     assert np.allclose(np.asarray(cb.K)[:2, 2:], 0, atol=1e-6)
 

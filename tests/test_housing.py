@@ -164,7 +164,9 @@ def test_coupling_is_differentiable_in_modal_parameters():
     def first_freq(w):
         housing = hj.HousingSubstructure(w, jnp.full(3, 0.05), jnp.eye(10)[:, :3])
         M, _, K = hj.couple_modal((M1, C1, K1), DOFS1, housing, DOFS2, LINK_K, LINK_C)
-        return jnp.linalg.eigvalsh(jnp.linalg.solve(jnp.linalg.cholesky(M), jnp.linalg.solve(jnp.linalg.cholesky(M), K).T))[0]
+        return jnp.linalg.eigvalsh(
+            jnp.linalg.solve(jnp.linalg.cholesky(M), jnp.linalg.solve(jnp.linalg.cholesky(M), K).T)
+        )[0]
 
     w = jnp.array([1500.0, 3000.0, 4500.0])
     g = jax.grad(first_freq)(w)

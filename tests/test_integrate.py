@@ -19,7 +19,9 @@ def _reference_error(pair, omega, n_periods=10):
     y0 = np.asarray(hj.steady_state(pair, omega, n_transient=300, n_record=1, samples_per_period=1).y_final)
     vf = jax.jit(lambda t, y: pair.vector_field(t, y, omega))
     T = 2 * np.pi / omega
-    ref, n_events = hj.scipy_reference(lambda t, y: np.asarray(vf(t, y)), y0, np.arange(n_periods + 1) * T, switches=SWITCHES)
+    ref, n_events = hj.scipy_reference(
+        lambda t, y: np.asarray(vf(t, y)), y0, np.arange(n_periods + 1) * T, switches=SWITCHES
+    )
     ss = hj.steady_state(pair, omega, y0, n_transient=0, n_record=n_periods, samples_per_period=1)
     ours = np.vstack([ss.y, ss.y_final[None]])
     return np.abs(ours - ref).max(), n_events
@@ -85,7 +87,9 @@ def test_variational_equation_matches_finite_differences():
     v0 = jnp.array([0.6, -0.8])
     ly = hj.lyapunov_exponent(pair, omega, y0, v0=v0, n_periods=1, rtol=1e-11, atol=1e-11)
     eps = 1e-6
-    flow = lambda y: hj.steady_state(pair, omega, y, n_transient=0, n_record=1, samples_per_period=1, rtol=1e-12, atol=1e-12).y_final
+    flow = lambda y: (
+        hj.steady_state(pair, omega, y, n_transient=0, n_record=1, samples_per_period=1, rtol=1e-12, atol=1e-12).y_final
+    )
     fd = (flow(y0 + eps * v0) - flow(y0 - eps * v0)) / (2 * eps)
     assert float(ly.log_growth[0]) == pytest.approx(float(jnp.log(jnp.linalg.norm(fd))), abs=1e-5)
 

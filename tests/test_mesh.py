@@ -28,8 +28,10 @@ def _rot(axis, ang):
 def line_contact(n=8, m=5, k0=6e7, k1=0.1):
     """Cells on a segment through R0 with a common normal n0; km = k0 (1 + k1 cos φ)."""
     phase = 2 * np.pi * np.arange(n) / n
-    n0 = np.array([0.3, -0.2, 0.9]); n0 /= np.linalg.norm(n0)
-    u = np.cross(n0, [1.0, 0, 0]); u /= np.linalg.norm(u)
+    n0 = np.array([0.3, -0.2, 0.9])
+    n0 /= np.linalg.norm(n0)
+    u = np.cross(n0, [1.0, 0, 0])
+    u /= np.linalg.norm(u)
     R0 = np.array([0.01, 0.05, 0.02])
     s = np.linspace(-0.01, 0.01, m)
     pos = R0 + (s[None, :, None] + 0.002 * np.sin(phase)[:, None, None]) * u
@@ -56,8 +58,10 @@ def test_synthesis_line_contact_closed_form():
 def test_synthesis_two_lines_meeting_at_a_point():
     """Two cells whose normals' lines cross at X: the resultant passes through X."""
     X = np.array([0.02, -0.01, 0.03])
-    n1 = np.array([1.0, 0.2, 0.1]); n1 /= np.linalg.norm(n1)
-    n2 = np.array([0.7, -0.5, 0.3]); n2 /= np.linalg.norm(n2)
+    n1 = np.array([1.0, 0.2, 0.1])
+    n1 /= np.linalg.norm(n1)
+    n2 = np.array([0.7, -0.5, 0.3])
+    n2 /= np.linalg.norm(n2)
     pos = np.array([[X - 0.01 * n1, X + 0.02 * n2]])
     f = np.array([[300.0, 500.0]])
     data = ContactData(pos, np.array([[n1, n2]]), f, np.array([1e-5]), np.array([0.0]))
@@ -99,8 +103,7 @@ def test_bad_contact_data():
     with pytest.raises(ValueError, match="normal"):
         ContactData(data.position, 1.1 * data.normal, data.force, data.te_loaded, data.te_unloaded)
     with pytest.raises(ValueError, match="position"):
-        ContactData(data.position.at[0, 0, 0].set(jnp.nan), data.normal, data.force, data.te_loaded,
-                    data.te_unloaded)
+        ContactData(data.position.at[0, 0, 0].set(jnp.nan), data.normal, data.force, data.te_loaded, data.te_unloaded)
     with pytest.raises(ValueError, match="force"):
         ContactData(data.position, data.normal, -data.force, data.te_loaded, data.te_unloaded)
     with pytest.raises(ValueError, match="backlash"):

@@ -42,7 +42,9 @@ def test_planes_identical_and_timoshenko_lower():
     t_xz = np.asarray(shaft.bending_frequencies("free-free", plane="xz"))
     t_yz = np.asarray(shaft.bending_frequencies("free-free", plane="yz"))
     assert np.allclose(t_xz, t_yz, rtol=1e-10)
-    eb = np.asarray(hj.table_7_1_propshaft(elements_per_section=6, euler_bernoulli=True).bending_frequencies("free-free"))
+    eb = np.asarray(
+        hj.table_7_1_propshaft(elements_per_section=6, euler_bernoulli=True).bending_frequencies("free-free")
+    )
     assert np.all(t_xz < eb)
     # Shear matters more for the higher modes (shorter wavelengths).
     assert np.all(np.diff(eb / t_xz) > 0)

@@ -62,8 +62,12 @@ def test_varies_over_roller_pass_and_periodic(pinion):
     # the near bearing (index 0) is periodic over its own roller pass; the other bearing is not
     # in phase, so compare the near bearing's own matrix
     b = pinion.bearings[0]
-    np.testing.assert_allclose(pinion.bearing_matrices(pinion.cage_angles(phi[-1]))[0],
-                               pinion.bearing_matrices(pinion.cage_angles(phi[0]))[0], rtol=1e-8, atol=1e-3)
+    np.testing.assert_allclose(
+        pinion.bearing_matrices(pinion.cage_angles(phi[-1]))[0],
+        pinion.bearing_matrices(pinion.cage_angles(phi[0]))[0],
+        rtol=1e-8,
+        atol=1e-3,
+    )
     assert b.n_elements == 17
 
 

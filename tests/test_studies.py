@@ -2,7 +2,6 @@
 
 import json
 
-import numpy as np
 import pytest
 
 from hypoidjax._cli_study import run_study

@@ -95,9 +95,7 @@ def tube_section(outer_radius, wall_thickness, nu=0.3) -> BeamSection:
     check_positive("tube_section", "outer_radius", outer_radius)
     check_positive("tube_section", "wall_thickness", wall_thickness)
     ro, t = _arr(outer_radius), _arr(wall_thickness)
-    check_array(
-        "tube_section", "wall_thickness", t - ro, lambda a: a <= 0, "a thickness <= outer_radius"
-    )
+    check_array("tube_section", "wall_thickness", t - ro, lambda a: a <= 0, "a thickness <= outer_radius")
     ri = ro - t
     area = jnp.pi * (ro**2 - ri**2)
     i = jnp.pi * (ro**4 - ri**4) / 4
@@ -136,16 +134,12 @@ def _bending_m(rhoA, rhoI, L, phi, rotary):
     d = (13 / 420 + 3 * p / 40 + p2 / 24) * L
     e = (1 / 105 + p / 60 + p2 / 120) * L2
     f = (1 / 140 + p / 60 + p2 / 120) * L2
-    mt = rhoA * L / (1 + p) ** 2 * jnp.array(
-        [[a, b, c, -d], [b, e, d, -f], [c, d, a, -b], [-d, -f, -b, e]]
-    )
+    mt = rhoA * L / (1 + p) ** 2 * jnp.array([[a, b, c, -d], [b, e, d, -f], [c, d, a, -b], [-d, -f, -b, e]])
     g = 6 / 5
     h = (1 / 10 - p / 2) * L
     i = (2 / 15 + p / 6 + p2 / 3) * L2
     j = (-1 / 30 - p / 6 + p2 / 6) * L2
-    mr = rhoI / ((1 + p) ** 2 * L) * jnp.array(
-        [[g, h, -g, h], [h, i, -h, j], [-g, -h, g, -h], [h, j, -h, i]]
-    )
+    mr = rhoI / ((1 + p) ** 2 * L) * jnp.array([[g, h, -g, h], [h, i, -h, j], [-g, -h, g, -h], [h, j, -h, i]])
     return mt + (mr if rotary else 0.0)
 
 
@@ -209,9 +203,7 @@ def reduce_dofs(K, M=None, fixed_dofs: Sequence[int] = ()):
     n = K.shape[0]
     fixed = np.unique(np.asarray(list(fixed_dofs), int))
     if fixed.size and (fixed.min() < 0 or fixed.max() >= n):
-        raise ValueError(
-            f"`reduce_dofs(fixed_dofs=...)` got {fixed.tolist()}; expected DOF indices in [0, {n})."
-        )
+        raise ValueError(f"`reduce_dofs(fixed_dofs=...)` got {fixed.tolist()}; expected DOF indices in [0, {n}).")
     kept = np.setdiff1d(np.arange(n), fixed)
     ix = np.ix_(kept, kept)
     return K[ix], (None if M is None else M[ix]), kept
@@ -252,18 +244,19 @@ class BeamModel(eqx.Module):
     def __check_init__(self):
         w = "BeamModel"
         if self.nodes.ndim != 1 or self.nodes.shape[0] < 2:
-            raise ValueError(
-                f"`{w}(nodes=...)` got shape {self.nodes.shape}; expected a 1-D array of >= 2 positions."
-            )
+            raise ValueError(f"`{w}(nodes=...)` got shape {self.nodes.shape}; expected a 1-D array of >= 2 positions.")
         check_finite(w, "nodes", self.nodes)
-        check_array(w, "nodes (element lengths)", jnp.diff(self.nodes), lambda a: a > 0,
-                    "strictly increasing positions (element lengths > 0)")
+        check_array(
+            w,
+            "nodes (element lengths)",
+            jnp.diff(self.nodes),
+            lambda a: a > 0,
+            "strictly increasing positions (element lengths > 0)",
+        )
         ne = self.n_elements
         for name, v in zip(("area", "Iy", "Iz", "J", "shear_factor"), self.section):
             if v.ndim not in (0, 1) or (v.ndim == 1 and v.shape[0] != ne):
-                raise ValueError(
-                    f"`{w}(section.{name}=...)` got shape {v.shape}; expected a scalar or ({ne},)."
-                )
+                raise ValueError(f"`{w}(section.{name}=...)` got shape {v.shape}; expected a scalar or ({ne},).")
         check_positive(w, "E", self.E)
         check_positive(w, "rho", self.rho)
         check_array(w, "nu", self.nu, lambda a: (a > -1) & (a < 0.5), "a Poisson ratio in (-1, 0.5)")
@@ -295,8 +288,17 @@ class BeamModel(eqx.Module):
 
         def one(L, a, iy, iz, j, kap):
             return timoshenko_beam_element(
-                L, self.E, self.G, self.rho, a, iy, iz, j, kap,
-                euler_bernoulli=self.euler_bernoulli, rotary_inertia=self.rotary_inertia,
+                L,
+                self.E,
+                self.G,
+                self.rho,
+                a,
+                iy,
+                iz,
+                j,
+                kap,
+                euler_bernoulli=self.euler_bernoulli,
+                rotary_inertia=self.rotary_inertia,
             )
 
         return jax.vmap(one)(self.lengths, *props)
@@ -315,9 +317,7 @@ class BeamModel(eqx.Module):
     def dof(self, node: int, dof: int) -> int:
         """Global index of local `dof` (0..5) at `node`; a node that does not exist is refused."""
         if not (0 <= int(node) < self.n_nodes):
-            raise ValueError(
-                f"`BeamModel.dof(node=...)` got {node}; expected a node index in [0, {self.n_nodes})."
-            )
+            raise ValueError(f"`BeamModel.dof(node=...)` got {node}; expected a node index in [0, {self.n_nodes}).")
         if not (0 <= int(dof) < 6):
             raise ValueError(f"`BeamModel.dof(dof=...)` got {dof}; expected 0..5.")
         return 6 * int(node) + int(dof)

@@ -94,16 +94,20 @@ class RollingBearing(eqx.Module):
 
     def __check_init__(self):
         w = "RollingBearing"
-        if isinstance(self.n_elements, bool) or not isinstance(self.n_elements, (int, np.integer)) \
-                or self.n_elements < 3:
+        if (
+            isinstance(self.n_elements, bool)
+            or not isinstance(self.n_elements, (int, np.integer))
+            or self.n_elements < 3
+        ):
             raise ValueError(f"`{w}(n_elements=...)` got {self.n_elements!r}; expected an integer >= 3.")
         if self.kind not in EXPONENT:
             raise ValueError(f"`{w}(kind=...)` got {self.kind!r}; expected 'roller' or 'ball'.")
         if self.orientation not in (1, -1):
             raise ValueError(f"`{w}(orientation=...)` got {self.orientation!r}; expected +1 or -1.")
         check_positive(w, "pitch_radius", self.pitch_radius)
-        check_array(w, "contact_angle", self.contact_angle,
-                    lambda a: (a > 0) & (a < np.pi / 2), "an angle in (0, π/2) rad")
+        check_array(
+            w, "contact_angle", self.contact_angle, lambda a: (a > 0) & (a < np.pi / 2), "an angle in (0, π/2) rad"
+        )
         check_positive(w, "stiffness_constant", self.stiffness_constant)
         check_positive(w, "element_radius", self.element_radius)
         check_nonnegative(w, "radial_clearance", self.radial_clearance)
@@ -111,8 +115,17 @@ class RollingBearing(eqx.Module):
 
     # ------------------------------------------------------------------ constructors
     @classmethod
-    def tapered_roller(cls, n_rollers, pitch_radius, contact_angle, roller_length, *,
-                       length_factor=1.0, stiffness_constant=None, **kwargs) -> "RollingBearing":
+    def tapered_roller(
+        cls,
+        n_rollers,
+        pitch_radius,
+        contact_angle,
+        roller_length,
+        *,
+        length_factor=1.0,
+        stiffness_constant=None,
+        **kwargs,
+    ) -> "RollingBearing":
         """Tapered (or cylindrical) roller bearing with ISO/TS 16281 ``K_n`` from the roller length.
 
         `roller_length` [m]; `length_factor` scales it to an effective length ``L_we`` (crowning,
@@ -178,13 +191,15 @@ class RollingBearing(eqx.Module):
         q, alpha = self.element_loads(d, cage_angle)
         ca, sa = jnp.cos(alpha), jnp.sin(alpha)
         rp = self.pitch_radius
-        f = jnp.stack([
-            jnp.sum(q * ca * jnp.cos(psi)),
-            jnp.sum(q * ca * jnp.sin(psi)),
-            jnp.sum(q * sa),
-            jnp.sum(rp * q * sa * jnp.sin(psi)),
-            -jnp.sum(rp * q * sa * jnp.cos(psi)),
-        ])
+        f = jnp.stack(
+            [
+                jnp.sum(q * ca * jnp.cos(psi)),
+                jnp.sum(q * ca * jnp.sin(psi)),
+                jnp.sum(q * sa),
+                jnp.sum(rp * q * sa * jnp.sin(psi)),
+                -jnp.sum(rp * q * sa * jnp.cos(psi)),
+            ]
+        )
         return f * self._mirror()
 
     def potential(self, d, cage_angle=0.0):
@@ -213,11 +228,11 @@ class RollingBearing(eqx.Module):
         """Closed-form δz under a pure axial load (all elements equally loaded; roller law)."""
         n, z = self.exponent, self.n_elements
         q = _arr(axial_load) / (z * jnp.sin(self.contact_angle))
-        return (q / self.stiffness_constant) ** (1 / n) / jnp.sin(self.contact_angle) \
-            + self.radial_clearance / jnp.tan(self.contact_angle)
+        return (q / self.stiffness_constant) ** (1 / n) / jnp.sin(self.contact_angle) + self.radial_clearance / jnp.tan(
+            self.contact_angle
+        )
 
-    def operating_point(self, axial_preload, radial_load=0.0, tilt=(0.0, 0.0), *,
-                        cage_angle=0.0, n_iter: int = 30):
+    def operating_point(self, axial_preload, radial_load=0.0, tilt=(0.0, 0.0), *, cage_angle=0.0, n_iter: int = 30):
         """Mean displacement `d` (5,) with ``[Fx, Fy, Fz](d) = [Fr, 0, Fa]`` at the given tilt.
 
         `axial_preload` Fa > 0 [N] in the bearing's thrust direction, `radial_load` Fr [N] along
@@ -276,8 +291,9 @@ DEFAULT_ROLLER_RADIUS_RATIO = 0.12
 """Roller radius over pitch radius, r_b/r_p (not given by the text; only eq 5.9's cage speed uses it)."""
 
 
-def table_bearing(number: int, table: str = "5.1", *, orientation: int = 1, length_factor=1.0,
-                  **kwargs) -> RollingBearing:
+def table_bearing(
+    number: int, table: str = "5.1", *, orientation: int = 1, length_factor=1.0, **kwargs
+) -> RollingBearing:
     """Bearing `number` (1-4) of Table 5.1 or 6.1 as a tapered roller bearing (ISO/TS 16281 K_n)."""
     if number not in TABLE_5_1_BEARINGS:
         raise ValueError(f"`table_bearing(number=...)` got {number!r}; expected 1, 2, 3 or 4.")
@@ -288,8 +304,13 @@ def table_bearing(number: int, table: str = "5.1", *, orientation: int = 1, leng
         p["contact_angle"] = TABLE_6_1_CONTACT_ANGLES[number]
     kwargs.setdefault("element_radius", DEFAULT_ROLLER_RADIUS_RATIO * p["pitch_radius"])
     return RollingBearing.tapered_roller(
-        p["n_rollers"], p["pitch_radius"], p["contact_angle"], p["roller_length"],
-        length_factor=length_factor, orientation=orientation, **kwargs,
+        p["n_rollers"],
+        p["pitch_radius"],
+        p["contact_angle"],
+        p["roller_length"],
+        length_factor=length_factor,
+        orientation=orientation,
+        **kwargs,
     )
 
 
@@ -298,8 +319,7 @@ def bearing_example() -> RollingBearing:
     return table_bearing(1)
 
 
-def kxx_over_angle(bearing: RollingBearing, axial_load, radial_load=0.0, angle_max_deg=30.0,
-                   n_samples: int = 61):
+def kxx_over_angle(bearing: RollingBearing, axial_load, radial_load=0.0, angle_max_deg=30.0, n_samples: int = 61):
     """k_xx [N/m] over cage angles 0..`angle_max_deg` at the operating point (Fig 5.6's axes).
 
     Returns ``(angles_deg, kxx, d)``; the displacement `d` is solved once at cage angle 0 and
@@ -315,8 +335,16 @@ def _kxx(bearing, d, phi):
     return jax.vmap(lambda p: bearing.stiffness(d, p)[0, 0])(phi)
 
 
-def calibrate_to_band(number: int = 1, k_min=2510e6, k_max=2550e6, *, angle_max_deg=30.0,
-                      radial_bracket=(1.0, 2.2), n_bisect: int = 40, table: str = "5.1"):
+def calibrate_to_band(
+    number: int = 1,
+    k_min=2510e6,
+    k_max=2550e6,
+    *,
+    angle_max_deg=30.0,
+    radial_bracket=(1.0, 2.2),
+    n_bisect: int = 40,
+    table: str = "5.1",
+):
     """Radial load and effective roller length that put k_xx of bearing `number` in ``[k_min, k_max]``.
 
     The text gives only the axial preload, the roller length and the band of Fig 5.6; the

@@ -98,7 +98,9 @@ def craig_bampton(
         raise ValueError(f"`{w}(K=...)` got shape {K.shape}; expected ({n}, {n}) like M.")
     b = [int(d) for d in interface_dofs]
     if not b or len(set(b)) != len(b) or min(b) < 0 or max(b) >= n:
-        raise ValueError(f"`{w}(interface_dofs=...)` got {list(interface_dofs)}; expected distinct DOF indices in [0, {n}).")
+        raise ValueError(
+            f"`{w}(interface_dofs=...)` got {list(interface_dofs)}; expected distinct DOF indices in [0, {n})."
+        )
     i = [d for d in range(n) if d not in set(b)]
     n_modes = check_int(w, "n_modes", n_modes, 0)
     if n_modes > len(i):

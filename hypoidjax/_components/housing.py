@@ -68,7 +68,9 @@ def rigid_body_interpolation(points, reference) -> Float[Array, "6 3n"]:
     n = G.shape[0] // 3
     if n < 3 or np.linalg.matrix_rank(np.asarray(G), tol=1e-9 * float(jnp.abs(G).max())) < 6:
         raise _bad(
-            "rigid_body_interpolation", "points", f"{n} point(s) of rank {np.linalg.matrix_rank(np.asarray(G))}",
+            "rigid_body_interpolation",
+            "points",
+            f"{n} point(s) of rank {np.linalg.matrix_rank(np.asarray(G))}",
             "at least three non-collinear points",
         )
     return jnp.linalg.pinv(G)
@@ -167,7 +169,9 @@ class HousingSubstructure(eqx.Module):
         """
         if self.n_modes != self.n_dof:
             raise _bad(
-                "HousingSubstructure.physical_matrices", "shapes", f"{self.n_dof} DOFs x {self.n_modes} modes",
+                "HousingSubstructure.physical_matrices",
+                "shapes",
+                f"{self.n_dof} DOFs x {self.n_modes} modes",
                 "as many modes as DOFs (square shapes); use couple_modal otherwise",
             )
         P = jnp.linalg.inv(self.shapes)
@@ -303,10 +307,20 @@ GEAR_BEARING = np.array([0.18, 0.05, -0.03])
 #: 9-14 on the housing walls.
 MEASURED_POINTS = np.array(
     [
-        [0.05, -0.15, 0.0], [-0.05, -0.15, 0.0], [0.0, -0.15, 0.05], [0.0, -0.10, -0.05],
-        [0.18, 0.10, -0.03], [0.18, 0.0, -0.03], [0.18, 0.05, 0.02], [0.13, 0.05, -0.08],
-        [0.10, -0.20, 0.12], [-0.12, 0.05, 0.10], [0.25, -0.10, -0.10], [0.05, 0.20, 0.12],
-        [-0.10, -0.05, -0.15], [0.30, 0.15, 0.08],
+        [0.05, -0.15, 0.0],
+        [-0.05, -0.15, 0.0],
+        [0.0, -0.15, 0.05],
+        [0.0, -0.10, -0.05],
+        [0.18, 0.10, -0.03],
+        [0.18, 0.0, -0.03],
+        [0.18, 0.05, 0.02],
+        [0.13, 0.05, -0.08],
+        [0.10, -0.20, 0.12],
+        [-0.12, 0.05, 0.10],
+        [0.25, -0.10, -0.10],
+        [0.05, 0.20, 0.12],
+        [-0.10, -0.05, -0.15],
+        [0.30, 0.15, 0.08],
     ]
 )
 PINION_DOFS = (0, 1, 2, 3, 5)  # [ux, uy, uz, θx, θz]: spin θy excluded

@@ -30,7 +30,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._fourier import FourierSeries, basis
+from .._fourier import FourierSeries
 from .._systems.torsional import backlash as deadzone
 from .._validation import check_array, check_finite, check_positive
 
@@ -69,15 +69,22 @@ class MeshFlank(eqx.Module):
         for name in ("stiffness", "damping", "te", "n_p", "r_p", "n_g", "r_g"):
             v = getattr(self, name)
             if v.shape[-1] % 2 != 1 or (name[:2] in ("n_", "r_") and (v.ndim != 2 or v.shape[0] != 3)):
-                raise ValueError(f"`{w}({name}=...)` got shape {v.shape}; expected "
-                                 f"{'(3, ncoeff)' if name[:2] in ('n_', 'r_') else '(ncoeff,)'} with odd ncoeff.")
+                raise ValueError(
+                    f"`{w}({name}=...)` got shape {v.shape}; expected "
+                    f"{'(3, ncoeff)' if name[:2] in ('n_', 'r_') else '(ncoeff,)'} with odd ncoeff."
+                )
             check_finite(w, name, v)
         check_positive(w, "stiffness[0] (mean)", self.stiffness[0])
         check_array(w, "damping[0] (mean)", self.damping[0], lambda a: a >= 0, "a mean >= 0")
         for name in ("n_p", "n_g"):
             mean = getattr(self, name)[:, 0]
-            check_array(w, f"{name} (mean)", jnp.linalg.norm(mean), lambda a: (a > 0.5) & (a < 1.5),
-                        "a (nearly) unit mean vector")
+            check_array(
+                w,
+                f"{name} (mean)",
+                jnp.linalg.norm(mean),
+                lambda a: (a > 0.5) & (a < 1.5),
+                "a (nearly) unit mean vector",
+            )
 
     @classmethod
     def constant(cls, stiffness, damping, n_p, r_p, n_g, r_g, te=0.0) -> "MeshFlank":
@@ -86,8 +93,7 @@ class MeshFlank(eqx.Module):
     def geometry(self, phase):
         """``(n_p, r_p, n_g, r_g)`` at mesh phase `phase`, unit vectors renormalised."""
         n_p, n_g = _eval(self.n_p, phase), _eval(self.n_g, phase)
-        return (n_p / jnp.linalg.norm(n_p), _eval(self.r_p, phase),
-                n_g / jnp.linalg.norm(n_g), _eval(self.r_g, phase))
+        return (n_p / jnp.linalg.norm(n_p), _eval(self.r_p, phase), n_g / jnp.linalg.norm(n_g), _eval(self.r_g, phase))
 
     def h_vectors(self, phase):
         """``(h_p, h_g)``, each 6 entries ``[n, r × n]`` (eqs 5.14, 5.16)."""

@@ -53,18 +53,30 @@ class ContactData(eqx.Module):
     def __check_init__(self):
         w = "ContactData"
         n, m = self.force.shape if self.force.ndim == 2 else (None, None)
-        if n is None or self.position.shape != (n, m, 3) or self.normal.shape != (n, m, 3) \
-                or self.te_loaded.shape != (n,) or self.te_unloaded.shape != (n,):
-            raise ValueError(f"`{w}(...)` got shapes position {self.position.shape}, normal "
-                             f"{self.normal.shape}, force {self.force.shape}, te {self.te_loaded.shape}/"
-                             f"{self.te_unloaded.shape}; expected (n, m, 3), (n, m, 3), (n, m), (n,), (n,).")
+        if (
+            n is None
+            or self.position.shape != (n, m, 3)
+            or self.normal.shape != (n, m, 3)
+            or self.te_loaded.shape != (n,)
+            or self.te_unloaded.shape != (n,)
+        ):
+            raise ValueError(
+                f"`{w}(...)` got shapes position {self.position.shape}, normal "
+                f"{self.normal.shape}, force {self.force.shape}, te {self.te_loaded.shape}/"
+                f"{self.te_unloaded.shape}; expected (n, m, 3), (n, m, 3), (n, m), (n,), (n,)."
+            )
         for name in ("position", "normal", "force", "te_loaded", "te_unloaded"):
             check_finite(w, name, getattr(self, name))
         check_array(w, "force", self.force, lambda a: a >= 0, "cell forces >= 0")
         loaded = self.force > 0
         norms = jnp.linalg.norm(self.normal, axis=-1)
-        check_array(w, "normal", jnp.where(loaded, norms, 1.0), lambda a: abs(a - 1) < 1e-6,
-                    "unit normals (|n| = 1 within 1e-6) at loaded cells")
+        check_array(
+            w,
+            "normal",
+            jnp.where(loaded, norms, 1.0),
+            lambda a: abs(a - 1) < 1e-6,
+            "unit normals (|n| = 1 within 1e-6) at loaded cells",
+        )
         check_positive(w, "force (total per roll angle)", jnp.sum(self.force, axis=1))
         check_positive(w, "te_loaded - te_unloaded", self.te_loaded - self.te_unloaded)
 
@@ -101,8 +113,13 @@ class MeshFrames(eqx.Module):
     def __check_init__(self):
         for name in ("rot_p", "rot_g"):
             r = getattr(self, name)
-            check_array("MeshFrames", name, jnp.abs(r @ r.T - jnp.eye(3)).max(), lambda a: a < 1e-8,
-                        "an orthonormal 3x3 rotation")
+            check_array(
+                "MeshFrames",
+                name,
+                jnp.abs(r @ r.T - jnp.eye(3)).max(),
+                lambda a: a < 1e-8,
+                "an orthonormal 3x3 rotation",
+            )
 
 
 def flank_from_samples(km, cm, e0, n, R, frames: MeshFrames, n_harmonics: int, coast: bool = False):
@@ -123,8 +140,9 @@ def flank_from_samples(km, cm, e0, n, R, frames: MeshFrames, n_harmonics: int, c
     return MeshFlank(fit(km), fit(cm), fit(e0), fitv(n_p), fitv(r_p), fitv(n_g), fitv(r_g))
 
 
-def flank_from_contact(data: ContactData, frames: MeshFrames, n_harmonics: int = 3, *,
-                       damping=0.0, coast: bool = False) -> MeshFlank:
+def flank_from_contact(
+    data: ContactData, frames: MeshFrames, n_harmonics: int = 3, *, damping=0.0, coast: bool = False
+) -> MeshFlank:
     """Eqs 5.1-5.5 then a periodic fit: the mesh flank of a loaded TCA data set.
 
     `damping` c_m [N s/m] (scalar or per sample; TCA gives none).
@@ -134,8 +152,21 @@ def flank_from_contact(data: ContactData, frames: MeshFrames, n_harmonics: int =
 
 
 # ---------------------------------------------------------------------------- file format
-_CSV_COLUMNS = ["flank", "sample", "roll_angle_rad", "cell", "rx_m", "ry_m", "rz_m", "nx", "ny", "nz",
-                "force_N", "te_loaded_m", "te_unloaded_m"]
+_CSV_COLUMNS = [
+    "flank",
+    "sample",
+    "roll_angle_rad",
+    "cell",
+    "rx_m",
+    "ry_m",
+    "rz_m",
+    "nx",
+    "ny",
+    "nz",
+    "force_N",
+    "te_loaded_m",
+    "te_unloaded_m",
+]
 
 
 def save_contact_data(path, flanks: dict):
@@ -155,9 +186,19 @@ def save_contact_data(path, flanks: dict):
             n, m = d.force.shape
             for j in range(n):
                 for i in range(m):
-                    w.writerow([name, j, 2 * np.pi * j / n, i, *np.asarray(d.position[j, i]).tolist(),
-                                *np.asarray(d.normal[j, i]).tolist(), float(d.force[j, i]),
-                                float(d.te_loaded[j]), float(d.te_unloaded[j])])
+                    w.writerow(
+                        [
+                            name,
+                            j,
+                            2 * np.pi * j / n,
+                            i,
+                            *np.asarray(d.position[j, i]).tolist(),
+                            *np.asarray(d.normal[j, i]).tolist(),
+                            float(d.force[j, i]),
+                            float(d.te_loaded[j]),
+                            float(d.te_unloaded[j]),
+                        ]
+                    )
 
 
 def load_contact_data(path) -> dict:
@@ -167,7 +208,9 @@ def load_contact_data(path) -> dict:
     if path.suffix == ".npz":
         z = np.load(path)
         for name in sorted({k.split("/")[0] for k in z.files}):
-            out[name] = ContactData(*(z[f"{name}/{f}"] for f in ("position", "normal", "force", "te_loaded", "te_unloaded")))
+            out[name] = ContactData(
+                *(z[f"{name}/{f}"] for f in ("position", "normal", "force", "te_loaded", "te_unloaded"))
+            )
         return out
     with path.open(newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -191,8 +234,9 @@ def load_contact_data(path) -> dict:
     return out
 
 
-def mesh_from_contact_file(path, frames: MeshFrames, backlash, n_teeth_pinion: int,
-                           n_harmonics: int = 3, damping=0.0) -> MeshModel:
+def mesh_from_contact_file(
+    path, frames: MeshFrames, backlash, n_teeth_pinion: int, n_harmonics: int = 3, damping=0.0
+) -> MeshModel:
     """Read a drive + coast contact data file and build the [`MeshModel`][]."""
     d = load_contact_data(path)
     for k in ("drive", "coast"):
@@ -201,7 +245,8 @@ def mesh_from_contact_file(path, frames: MeshFrames, backlash, n_teeth_pinion: i
     return MeshModel(
         flank_from_contact(d["drive"], frames, n_harmonics, damping=damping),
         flank_from_contact(d["coast"], frames, n_harmonics, damping=damping, coast=True),
-        backlash, n_teeth_pinion,
+        backlash,
+        n_teeth_pinion,
     )
 
 
@@ -210,9 +255,19 @@ def _unit(v):
     return v / np.linalg.norm(v)
 
 
-def spiral_bevel_mesh(*, teeth=(14, 45), pitch_angles=(0.3, 1.27), spiral_angle=0.48,
-                      face_width=0.038, pinion_mean_radius=0.035, pressure_angle=np.deg2rad(20.0),
-                      specific_stiffness=1.5e9, damping=0.0, backlash=50e-6, hand=1.0) -> MeshModel:
+def spiral_bevel_mesh(
+    *,
+    teeth=(14, 45),
+    pitch_angles=(0.3, 1.27),
+    spiral_angle=0.48,
+    face_width=0.038,
+    pinion_mean_radius=0.035,
+    pressure_angle=np.deg2rad(20.0),
+    specific_stiffness=1.5e9,
+    damping=0.0,
+    backlash=50e-6,
+    hand=1.0,
+) -> MeshModel:
     """Approximate mesh model of a spiral bevel pair from design data (Table 5.1), by pitch cones.
 
     **An approximation for when no contact analysis is at hand**: a single mean point, constant
@@ -238,11 +293,18 @@ def spiral_bevel_mesh(*, teeth=(14, 45), pitch_angles=(0.3, 1.27), spiral_angle=
     ten times stiffer); `damping` c_m [N s/m]; `backlash` b [m]; `hand` ±1.
     """
     gp, gg = map(float, pitch_angles)
-    for name, v in (("face_width", face_width), ("pinion_mean_radius", pinion_mean_radius),
-                    ("specific_stiffness", specific_stiffness), ("backlash", backlash)):
+    for name, v in (
+        ("face_width", face_width),
+        ("pinion_mean_radius", pinion_mean_radius),
+        ("specific_stiffness", specific_stiffness),
+        ("backlash", backlash),
+    ):
         check_positive("spiral_bevel_mesh", name, v)
-    for name, v in (("pitch_angles", np.asarray(pitch_angles)), ("spiral_angle", spiral_angle),
-                    ("pressure_angle", pressure_angle)):
+    for name, v in (
+        ("pitch_angles", np.asarray(pitch_angles)),
+        ("spiral_angle", spiral_angle),
+        ("pressure_angle", pressure_angle),
+    ):
         check_array("spiral_bevel_mesh", name, v, lambda a: (a > 0) & (a < np.pi / 2), "angles in (0, π/2) rad")
     sig = gp + gg
     zp = np.array([0.0, 0.0, 1.0])
@@ -268,6 +330,7 @@ def spiral_bevel_mesh(*, teeth=(14, 45), pitch_angles=(0.3, 1.27), spiral_angle=
     km = specific_stiffness * face_width
     one = np.ones(3)
     drive = flank_from_samples(km * one, damping, 0 * one, np.tile(n_drive, (3, 1)), np.tile(P, (3, 1)), frames, 0)
-    coast = flank_from_samples(km * one, damping, 0 * one, np.tile(n_coast, (3, 1)), np.tile(P, (3, 1)),
-                               frames, 0, coast=True)
+    coast = flank_from_samples(
+        km * one, damping, 0 * one, np.tile(n_coast, (3, 1)), np.tile(P, (3, 1)), frames, 0, coast=True
+    )
     return MeshModel(drive, coast, backlash, int(teeth[0]))

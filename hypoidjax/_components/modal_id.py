@@ -154,9 +154,7 @@ def _realify(*mats):
     return [np.concatenate([m.real, m.imag], axis=1) for m in mats]
 
 
-def umpa_first_order(
-    freqs_hz, H, order: int, normalisation: str = "a1", augment: bool = True, weighting: bool = True
-):
+def umpa_first_order(freqs_hz, H, order: int, normalisation: str = "a1", augment: bool = True, weighting: bool = True):
     """Poles and shapes of the first-order UMPA model of size `order` (eqs 6.13-6.15).
 
     **Arguments:**
@@ -475,7 +473,9 @@ def identify_modes(
     count = diagram.stability_count()
     # Peak contribution of each pole relative to the data level at its frequency.
     R_all = lsfd_residues(f, H, lam)[0]
-    level = np.linalg.norm(H, axis=(1, 2))[np.searchsorted(f, np.clip(np.abs(lam) / (2 * np.pi), f[0], f[-1])).clip(0, nf - 1)]
+    level = np.linalg.norm(H, axis=(1, 2))[
+        np.searchsorted(f, np.clip(np.abs(lam) / (2 * np.pi), f[0], f[-1])).clip(0, nf - 1)
+    ]
     amp = np.linalg.norm(R_all.reshape(lam.size, -1), axis=1) / np.abs(lam.real) / level
     rank = np.lexsort((-amp, -count))[:n_modes]
     sel = rank[np.argsort(np.abs(lam[rank]))]

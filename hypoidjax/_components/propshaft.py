@@ -243,6 +243,7 @@ class UniversalJoint(eqx.Module):
 
     def matrices(self):
         """``(K, C)`` of the 8-DOF element: ``Q = -K x - C x'`` (symmetric, positive semi-definite)."""
+
         def f(x, rate):
             Fs, Qp = self.forces(x[:2], x[2:]) if not rate else self.forces(0 * x[:2], 0 * x[2:], x[:2], x[2:])
             return -jnp.concatenate([Fs, Qp])

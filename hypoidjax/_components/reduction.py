@@ -28,8 +28,7 @@ def spin_radius_series(flank: MeshFlank, body: str, n_samples: int = 64) -> Four
     return fit_samples(vals, nh)
 
 
-def reduce_to_torsional(mesh: MeshModel, *, Ip, Ig, Tp, Tg=None, n_samples: int = 64,
-                        **kwargs) -> TorsionalGearPair:
+def reduce_to_torsional(mesh: MeshModel, *, Ip, Ig, Tp, Tg=None, n_samples: int = 64, **kwargs) -> TorsionalGearPair:
     """The dimensionless [`hypoidjax.TorsionalGearPair`][] of a spatial mesh on rigid supports.
 
     **Arguments:** `Ip`, `Ig` spin inertias [kg m²]; `Tp` pinion torque [N m]; `Tg` [N m]
@@ -42,21 +41,34 @@ def reduce_to_torsional(mesh: MeshModel, *, Ip, Ig, Tp, Tg=None, n_samples: int 
         fl = getattr(mesh, side)
         for body in ("p", "g"):
             s = spin_radius_series(fl, body, n_samples)
-            check_array("reduce_to_torsional", f"{side} λ_{body}z (mean)", s.mean, lambda a: a > 0,
-                        "a positive spin rotation radius (frames: positive spins close the drive flank)")
+            check_array(
+                "reduce_to_torsional",
+                f"{side} λ_{body}z (mean)",
+                s.mean,
+                lambda a: a > 0,
+                "a positive spin rotation radius (frames: positive spins close the drive flank)",
+            )
             lam[side, body] = s
     return TorsionalGearPair.from_physical(
-        Ip=Ip, Ig=Ig, Tp=Tp, Tg=Tg, backlash=mesh.backlash,
-        lam_pd=lam["drive", "p"], lam_gd=lam["drive", "g"],
-        lam_pc=lam["coast", "p"], lam_gc=lam["coast", "g"],
-        k_d=FourierSeries(mesh.drive.stiffness), k_c=FourierSeries(mesh.coast.stiffness),
-        c_d=FourierSeries(mesh.drive.damping), c_c=FourierSeries(mesh.coast.damping),
-        te=FourierSeries(mesh.drive.te), **kwargs,
+        Ip=Ip,
+        Ig=Ig,
+        Tp=Tp,
+        Tg=Tg,
+        backlash=mesh.backlash,
+        lam_pd=lam["drive", "p"],
+        lam_gd=lam["drive", "g"],
+        lam_pc=lam["coast", "p"],
+        lam_gc=lam["coast", "g"],
+        k_d=FourierSeries(mesh.drive.stiffness),
+        k_c=FourierSeries(mesh.coast.stiffness),
+        c_d=FourierSeries(mesh.drive.damping),
+        c_c=FourierSeries(mesh.coast.damping),
+        te=FourierSeries(mesh.drive.te),
+        **kwargs,
     )
 
 
-def rigid_support_matrices(mesh: MeshModel, masses, inertias, phase=0.0, flank: str = "drive",
-                           support_stiffness=None):
+def rigid_support_matrices(mesh: MeshModel, masses, inertias, phase=0.0, flank: str = "drive", support_stiffness=None):
     """Linear 12-DOF ``(M, K)`` of pinion + gear, mean mesh stiffness at `phase`, on supports.
 
     `masses` (m_p, m_g) [kg]; `inertias` ``((Ipx, Ipy, Ipz), (Igx, Igy, Igz))`` [kg m²];
@@ -72,6 +84,12 @@ def rigid_support_matrices(mesh: MeshModel, masses, inertias, phase=0.0, flank: 
         support_stiffness = (rigid, rigid)
     K = km * jnp.outer(h, h)
     K = K.at[:6, :6].add(support_stiffness[0]).at[6:, 6:].add(support_stiffness[1])
-    m = jnp.concatenate([jnp.full(3, masses[0]), jnp.asarray(inertias[0], float),
-                         jnp.full(3, masses[1]), jnp.asarray(inertias[1], float)])
+    m = jnp.concatenate(
+        [
+            jnp.full(3, masses[0]),
+            jnp.asarray(inertias[0], float),
+            jnp.full(3, masses[1]),
+            jnp.asarray(inertias[1], float),
+        ]
+    )
     return jnp.diag(m), K

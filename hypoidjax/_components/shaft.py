@@ -73,8 +73,9 @@ class ShaftBearingAssembly(eqx.Module):
         check_finite(w, "bearing_displacements", self.bearing_displacements)
 
     @classmethod
-    def at_preload(cls, shaft, bearings, bearing_nodes, reference_node, axial_loads,
-                   radial_loads=None) -> "ShaftBearingAssembly":
+    def at_preload(
+        cls, shaft, bearings, bearing_nodes, reference_node, axial_loads, radial_loads=None
+    ) -> "ShaftBearingAssembly":
         """Assembly with each bearing at its own operating point (axial preload, radial load, no tilt)."""
         radial_loads = [0.0] * len(bearings) if radial_loads is None else radial_loads
         d = jnp.stack([b.operating_point(fa, fr)[0] for b, fa, fr in zip(bearings, axial_loads, radial_loads)])
@@ -162,9 +163,16 @@ DEFAULT_SHAFT_DIAMETER = {"pinion": 0.05, "gear": 0.06}
 """Not given by the text: a plausible solid steel shaft, 50 mm (pinion) and 60 mm (gear)."""
 
 
-def shaft_assembly_example(body: str = "pinion", table: str = "5.1", *, diameter=None,
-                           elements_per_span: int = 4, length_factor=1.0, radial_to_axial=0.0,
-                           **material) -> ShaftBearingAssembly:
+def shaft_assembly_example(
+    body: str = "pinion",
+    table: str = "5.1",
+    *,
+    diameter=None,
+    elements_per_span: int = 4,
+    length_factor=1.0,
+    radial_to_axial=0.0,
+    **material,
+) -> ShaftBearingAssembly:
     """The pinion or gear shaft-bearing assembly of Fig 5.5 (``table="5.1"``) or 6.7 (``"6.1"``).
 
     Node 0 is the reference point; the near bearing carries +z thrust, the far one is mounted
@@ -175,8 +183,10 @@ def shaft_assembly_example(body: str = "pinion", table: str = "5.1", *, diameter
     """
     t = "6.1" if table in ("6.1", "7.2") else table
     if (body, t) not in LAYOUTS:
-        raise ValueError(f"`shaft_assembly_example(body=..., table=...)` got {(body, table)!r}; "
-                         "expected body 'pinion' or 'gear' and table '5.1', '6.1' or '7.2'.")
+        raise ValueError(
+            f"`shaft_assembly_example(body=..., table=...)` got {(body, table)!r}; "
+            "expected body 'pinion' or 'gear' and table '5.1', '6.1' or '7.2'."
+        )
     if int(elements_per_span) < 1:
         raise ValueError(f"`shaft_assembly_example(elements_per_span=...)` got {elements_per_span!r}; expected >= 1.")
     (s1, s2), numbers = LAYOUTS[(body, t)]
@@ -184,8 +194,10 @@ def shaft_assembly_example(body: str = "pinion", table: str = "5.1", *, diameter
     nodes = np.concatenate([np.linspace(0, s1, m + 1), s1 + np.linspace(0, s2, m + 1)[1:]])
     dia = DEFAULT_SHAFT_DIAMETER[body] if diameter is None else diameter
     shaft = BeamModel(nodes, solid_section(0.5 * _arr(dia)), **material)
-    bearings = [table_bearing(numbers[0], table, orientation=1, length_factor=length_factor),
-                table_bearing(numbers[1], table, orientation=-1, length_factor=length_factor)]
+    bearings = [
+        table_bearing(numbers[0], table, orientation=1, length_factor=length_factor),
+        table_bearing(numbers[1], table, orientation=-1, length_factor=length_factor),
+    ]
     fa = [TABLE_5_1_BEARINGS[n]["axial_load"] for n in numbers]
     fr = [radial_to_axial * f for f in fa]
     return ShaftBearingAssembly.at_preload(shaft, bearings, (m, 2 * m), 0, fa, fr)
@@ -194,4 +206,3 @@ def shaft_assembly_example(body: str = "pinion", table: str = "5.1", *, diameter
 def support_stiffness_examples(table: str = "5.1", **kwargs) -> dict:
     """``{"pinion": K_p, "gear": K_g}`` 6x6 mean (cage angle 0) support matrices of the presets."""
     return {b: shaft_assembly_example(b, table, **kwargs).support_stiffness() for b in ("pinion", "gear")}
-

@@ -69,9 +69,7 @@ def detect_period(
         raise ValueError(f"`detect_period(strobe=...)` needs at least 2 samples; got {n}.")
     tol = atol + rtol * jnp.max(jnp.abs(strobe))
     m = n - pmax  # same window for every candidate period
-    errs = jnp.stack(
-        [jnp.max(jnp.abs(strobe[n - m :] - strobe[n - m - p : n - p])) for p in range(1, pmax + 1)]
-    )
+    errs = jnp.stack([jnp.max(jnp.abs(strobe[n - m :] - strobe[n - m - p : n - p])) for p in range(1, pmax + 1)])
     periodic = errs <= tol
     first = jnp.argmax(periodic)
     return jnp.where(jnp.any(periodic), first + 1, APERIODIC)
@@ -102,9 +100,7 @@ def impact_class(x: Float[Array, " n"], half_backlash=1.0) -> Int[Array, ""]:
     return jnp.where(drive & coast, 2, jnp.where(free & (drive | coast), 1, 0)).astype(int)
 
 
-def spectrum(
-    x: Float[Array, " n"], samples_per_period: int, omega
-) -> tuple[Float[Array, " m"], Float[Array, " m"]]:
+def spectrum(x: Float[Array, " n"], samples_per_period: int, omega) -> tuple[Float[Array, " m"], Float[Array, " m"]]:
     """Single-sided amplitude spectrum of a record of whole excitation periods.
 
     **Arguments:** `x` (``n_record · samples_per_period`` uniform samples over ``n_record``

@@ -208,7 +208,13 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
         first = i == 0
         u_pred = u + h * tau
         u_new, iters, converged, jx, jw = _bordered_newton(
-            system, hb, shape, u_pred, tau, opts.tol, jnp.where(first, jnp.maximum(30, opts.newton_steps), opts.newton_steps)
+            system,
+            hb,
+            shape,
+            u_pred,
+            tau,
+            opts.tol,
+            jnp.where(first, jnp.maximum(30, opts.newton_steps), opts.newton_steps),
         )
         tau_new = _tangent(jx, jw, tau)
         ok = converged & (first | (jnp.dot(tau_new, tau) > opts.cos_max_turn))

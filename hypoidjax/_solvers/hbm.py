@@ -219,9 +219,7 @@ def solve_hbm(
     omega = jnp.asarray(omega, float)
     x0 = hb.initial_coeffs(system) if coeffs0 is None else jnp.asarray(coeffs0, float)
     fn = lambda x, w: hb.residual(system, x, w)
-    newton = optx.root_find(
-        fn, optx.Newton(rtol=rtol, atol=atol), x0, omega, max_steps=max_steps, throw=False
-    )
+    newton = optx.root_find(fn, optx.Newton(rtol=rtol, atol=atol), x0, omega, max_steps=max_steps, throw=False)
 
     def fallback(_):
         s = optx.root_find(
@@ -236,9 +234,7 @@ def solve_hbm(
 
     ok = newton.result == optx.RESULTS.successful
     if damped_fallback:
-        value, steps = jax.lax.cond(
-            ok, lambda _: (newton.value, newton.stats["num_steps"]), fallback, None
-        )
+        value, steps = jax.lax.cond(ok, lambda _: (newton.value, newton.stats["num_steps"]), fallback, None)
     else:
         value, steps = newton.value, newton.stats["num_steps"]
     rnorm = jnp.max(jnp.abs(fn(value, omega)))

@@ -106,9 +106,7 @@ def _initial_state(system: AbstractSystem, y0):
         return jnp.concatenate([q0, jnp.zeros_like(q0)])
     y0 = jnp.asarray(y0, float)
     if y0.shape != (2 * system.ndof,):
-        raise ValueError(
-            f"`steady_state(y0=...)` got shape {y0.shape}; expected ({2 * system.ndof},) = [q, q']."
-        )
+        raise ValueError(f"`steady_state(y0=...)` got shape {y0.shape}; expected ({2 * system.ndof},) = [q, q'].")
     return y0
 
 
@@ -351,8 +349,9 @@ def scipy_reference(fun, y0, t_eval, *, switches=(), rtol=1e-12, atol=1e-12, met
     n_events = 0
     k = 1
     while k < len(t_eval):
-        sol = solve_ivp(fun, (t, t_eval[-1]), y, method=method, rtol=rtol, atol=atol,
-                        events=events or None, dense_output=True)
+        sol = solve_ivp(
+            fun, (t, t_eval[-1]), y, method=method, rtol=rtol, atol=atol, events=events or None, dense_output=True
+        )
         if not sol.success:
             raise RuntimeError(f"scipy reference failed at t={t}: {sol.message}")
         t_stop = sol.t[-1]

@@ -22,8 +22,8 @@ from .._solvers.analysis import APERIODIC
 from .._solvers.continuation import continuation
 from .._solvers.integrate import steady_state
 from .._system import AbstractSystem
+from .subharmonics import branch_from_state, period_doubling_points, switch_at_period_doubling, unstable_ranges
 from .sweeps import sequential_sweep
-from .subharmonics import period_doubling_points, switch_at_period_doubling, unstable_ranges, branch_from_state
 
 
 __all__ = ["existence_map", "existence_point", "in_ranges", "merge_ranges", "period2_branches"]

@@ -274,8 +274,9 @@ def _state0(hb: HarmonicBalance, coeffs, omega):
     return jnp.concatenate([e0 @ c, hb.fundamental(omega) * (e0 @ (d @ c))])
 
 
-def doubling_eigenfunction(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_harmonics: int,
-                           floquet_steps: int | None = None):
+def doubling_eigenfunction(
+    system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_harmonics: int, floquet_steps: int | None = None
+):
     """Critical period-doubling mode of a period-1 solution as period-2 coefficients.
 
     Picks the monodromy eigenvalue with the most negative real part, integrates the variational
@@ -351,7 +352,9 @@ def switch_at_period_doubling(
     """
     hb1 = branch.hb
     if hb1.subharmonic != 1:
-        raise ValueError(f"`switch_at_period_doubling(branch=...)`: expected a period-1 branch; got ν = {hb1.subharmonic}.")
+        raise ValueError(
+            f"`switch_at_period_doubling(branch=...)`: expected a period-1 branch; got ν = {hb1.subharmonic}."
+        )
     n = int(branch.n_points)
     check_int("switch_at_period_doubling", "index", index, 1)
     if index >= n or BIFURCATION_LABELS[int(branch.label[index])] != "period-doubling":

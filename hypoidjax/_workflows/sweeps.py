@@ -121,12 +121,24 @@ def _scan_sweep(system, omegas, y0, opts):
     return jax.lax.scan(body, y0, omegas)
 
 
-def _make_opts(where, system, n_transient, n_record, samples_per_period, rtol, atol, max_steps, solver, dof, half_backlash):
+def _make_opts(
+    where, system, n_transient, n_record, samples_per_period, rtol, atol, max_steps, solver, dof, half_backlash
+):
     _options(where, n_transient, n_record, samples_per_period, rtol, atol, max_steps)
     check_int(where, "dof", dof, 0)
     if dof >= system.ndof:
         raise ValueError(f"`{where}(dof=...)` got {dof}; expected < ndof = {system.ndof}.")
-    return (jnp.asarray(n_transient, float), n_record, samples_per_period, rtol, atol, max_steps, integrator_solver(solver), dof, float(half_backlash))
+    return (
+        jnp.asarray(n_transient, float),
+        n_record,
+        samples_per_period,
+        rtol,
+        atol,
+        max_steps,
+        integrator_solver(solver),
+        dof,
+        float(half_backlash),
+    )
 
 
 def _concat(results: list[SweepResult], n: int) -> SweepResult:
@@ -165,7 +177,9 @@ def sequential_sweep(
     **Returns:** a [`hypoidjax.SweepResult`][] with leading axis Ω in the order given.
     """
     where = "sequential_sweep"
-    opts = _make_opts(where, system, n_transient, n_record, samples_per_period, rtol, atol, max_steps, solver, dof, half_backlash)
+    opts = _make_opts(
+        where, system, n_transient, n_record, samples_per_period, rtol, atol, max_steps, solver, dof, half_backlash
+    )
     omegas = jnp.asarray(omegas, float)
     if omegas.ndim != 1 or omegas.shape[0] < 1:
         raise ValueError(f"`{where}(omegas=...)` got shape {omegas.shape}; expected a non-empty 1-D array.")
@@ -218,16 +232,16 @@ def bifurcation_diagram(
     `poincare[..., 0]` against `omega` for the diagram.
     """
     where = "bifurcation_diagram"
-    opts = _make_opts(where, system, n_transient, n_record, samples_per_period, rtol, atol, max_steps, solver, dof, half_backlash)
+    opts = _make_opts(
+        where, system, n_transient, n_record, samples_per_period, rtol, atol, max_steps, solver, dof, half_backlash
+    )
     omegas = jnp.asarray(omegas, float)
     y0s = jnp.asarray(y0s, float)
     n, state = omegas.shape[0], 2 * system.ndof
     if y0s.ndim == 2:
         y0s = jnp.broadcast_to(y0s, (n, *y0s.shape))
     if y0s.ndim != 3 or y0s.shape[0] != n or y0s.shape[2] != state:
-        raise ValueError(
-            f"`{where}(y0s=...)` got shape {y0s.shape}; expected (n_ic, {state}) or ({n}, n_ic, {state})."
-        )
+        raise ValueError(f"`{where}(y0s=...)` got shape {y0s.shape}; expected (n_ic, {state}) or ({n}, n_ic, {state}).")
     if devices is not None and len(devices) > 1:
         from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
@@ -260,4 +274,3 @@ def class_changes(result: SweepResult) -> list[float]:
         if key[a] != key[b]:
             out.append(0.5 * (om[a] + om[b]))
     return out
-

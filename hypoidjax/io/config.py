@@ -135,9 +135,7 @@ def load_config(spec: str) -> tuple[TorsionalGearPair, dict]:
         return preset(spec), {}
     path = pathlib.Path(spec)
     if not path.suffix == ".toml" or not path.is_file():
-        raise ValueError(
-            f"{spec!r} is neither a preset nor an existing .toml config; presets: {', '.join(PRESETS)}"
-        )
+        raise ValueError(f"{spec!r} is neither a preset nor an existing .toml config; presets: {', '.join(PRESETS)}")
     try:
         cfg = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
