@@ -25,21 +25,6 @@ def period1(system, quick: bool, omega_min=0.2, omega_max=2.5):
     return hj.continuation(system, omega_min, omega_max, **settings(quick))
 
 
-def clean_turning_points(tps, tol: float = 0.005) -> list[float]:
-    """Folds with back-and-forth pairs closer than `tol` in Ω removed (corrector jitter at the
-    sharp tip of the double-sided impact peak, not physical folds)."""
-    tps = list(tps)
-    changed = True
-    while changed:
-        changed = False
-        for i in range(len(tps) - 1):
-            if abs(tps[i + 1] - tps[i]) < tol:
-                del tps[i : i + 2]
-                changed = True
-                break
-    return tps
-
-
 def branch_facts(branch) -> dict:
     """Numbers of a period-1 branch: folds, peak, double-sided range, instability ranges."""
     from hypoidjax._workflows.subharmonics import unstable_ranges
@@ -50,8 +35,10 @@ def branch_facts(branch) -> dict:
     single = (d["xmin"] <= 1.0) & ~double
     rng = lambda m: [float(d["omega"][m].min()), float(d["omega"][m].max())] if m.any() else None
     return dict(
-        turning_points=[round(w, 5) for w in clean_turning_points(branch.turning_points())],
-        turning_points_raw=[round(w, 5) for w in branch.turning_points()],
+        # Back-and-forth fold pairs closer than 0.005 in Ω are corrector jitter at the sharp tip of
+        # the double-sided impact peak, not physical folds.
+        turning_points=[round(w, 5) for w in branch.turning_points(merge_tol=0.005)],
+        turning_points_raw=[round(w, 5) for w in branch.turning_points(merge_tol=0.0)],
         peak=dict(omega=float(d["omega"][i]), rms=float(d["rms"][i])),
         n_points=int(len(d["omega"])),
         result=str(branch.result),

@@ -60,6 +60,9 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     bf.write_csv(out / "ni_up.csv", up.rows())
     bf.write_csv(out / "ni_down.csv", down.rows())
     facts = bf.branch_facts(br)
+    # The text's three numbers do not fit Table 3.1 (contact loss must begin near Ω = 0.52 there);
+    # they fit the same model at T̃p = 0.5 (README, "What we measured").
+    half = bf.branch_facts(bf.period1(hj.preset("ch4-load-0.5"), quick))
     errs = hbm_vs_ni(d, up) + hbm_vs_ni(d, down)
     summary = dict(
         study="ch3-validation",
@@ -68,6 +71,12 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         turning_points=facts["turning_points"],
         peak=facts["peak"],
         text=TEXT,
+        text_numbers_fit=dict(
+            preset="ch4-load-0.5",
+            turning_points=half["turning_points"],
+            peak=half["peak"],
+            note="Table 3.1 has T̃p = 0.1; the text's Fig 3.3 numbers match T̃p = 0.5 within 1 %",
+        ),
         single_sided_omega=facts["single_sided_omega"],
         double_sided_omega=facts["double_sided_omega"],
         unstable_doubling=facts["unstable_doubling"],
