@@ -20,7 +20,7 @@ from .._fourier import basis
 from .._results import RESULTS
 from .._system import AbstractSystem
 from .._validation import check_int
-from .floquet import monodromy, sorted_multipliers
+from .floquet import default_floquet_steps, monodromy, sorted_multipliers
 from .hbm import HarmonicBalance, signal_statistics, solve_hbm
 
 
@@ -156,8 +156,7 @@ def _bordered_newton(system, hb, shape, u_pred, tau, tol, max_steps):
     def body(c):
         u, k, _ = c
         x, w = split(u)
-        r = hb.residual(system, x, w).ravel()
-        jx, jw = hb.jacobian(system, x, w)
+        r, jx, jw = hb.linearise(system, x, w)
         a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), tau[None, :]], axis=0)
         g = jnp.concatenate([r, jnp.dot(tau, u - u_pred)[None]])
         du = -jnp.linalg.solve(a, g)
@@ -167,8 +166,8 @@ def _bordered_newton(system, hb, shape, u_pred, tau, tol, max_steps):
 
     u, k, _ = jax.lax.while_loop(cond, body, (u_pred, jnp.asarray(0), jnp.asarray(False)))
     x, w = split(u)
-    rnorm = jnp.max(jnp.abs(hb.residual(system, x, w)))
-    jx, jw = hb.jacobian(system, x, w)
+    r, jx, jw = hb.linearise(system, x, w)
+    rnorm = jnp.max(jnp.abs(r))
     ok = jnp.isfinite(rnorm) & (rnorm < tol) & jnp.all(jnp.isfinite(u))
     return u, k, ok, jx, jw
 
@@ -371,7 +370,7 @@ def continuation(
     opts = _Options(
         max_points=max_points,
         newton_steps=newton_steps,
-        floquet_steps=floquet_steps or hb.n_samples,
+        floquet_steps=floquet_steps or default_floquet_steps(hb),
         stability=stability,
         damped_start=damped_start,
         dof=dof,

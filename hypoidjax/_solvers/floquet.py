@@ -156,6 +156,16 @@ def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_step
     return _ordered_product(p2 @ salt @ p1)
 
 
+def default_floquet_steps(hb: HarmonicBalance) -> int:
+    """Default propagator steps per period: ``max(64, 4 R)``.
+
+    With the steps split at the switch crossings the product converges at the Magnus order:
+    on the ch3 baseline branch (R = 16) the largest multiplier is within 4e-7 of the
+    1024-step value at 32 steps and 8e-9 at 64 (`benchmarks/bench_core.py` prints the check).
+    """
+    return max(64, 4 * hb.n_harmonics)
+
+
 def sorted_multipliers(mono) -> Complex[Array, " m"]:
     """Eigenvalues of the monodromy matrix, largest modulus first."""
     mu = jnp.linalg.eigvals(mono)
@@ -186,9 +196,11 @@ def floquet(
 
     - `system`, `hb`: the system and the discretisation the solution was computed with.
     - `coeffs`: ``(2R+1, ndof)`` coefficients; `omega`: Ω.
-    - `n_steps`: propagator steps per period (default: `hb.n_samples`).
+    - `n_steps`: propagator steps per period (default: `default_floquet_steps(hb)`).
     - `tol`: stable if every multiplier has modulus ``<= 1 + tol``.
     """
-    mono = monodromy(system, hb, jnp.asarray(coeffs, float), jnp.asarray(omega, float), n_steps or hb.n_samples)
+    mono = monodromy(
+        system, hb, jnp.asarray(coeffs, float), jnp.asarray(omega, float), n_steps or default_floquet_steps(hb)
+    )
     mu = sorted_multipliers(mono)
     return FloquetSolution(mono, mu, jnp.abs(mu[0]) <= 1 + tol)

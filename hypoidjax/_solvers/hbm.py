@@ -101,7 +101,12 @@ class HarmonicBalance(eqx.Module):
         return self.analysis() @ (a @ system.mass_matrix().T - f)
 
     def jacobian(self, system: AbstractSystem, coeffs, omega):
-        """Jacobian of the flattened residual: ``(∂R/∂X, ∂R/∂Ω)``, shapes ``(N, N)`` and ``(N,)``.
+        """Jacobian of the flattened residual: ``(∂R/∂X, ∂R/∂Ω)``, shapes ``(N, N)`` and ``(N,)``."""
+        _, jx, jw = self.linearise(system, coeffs, omega)
+        return jx, jw
+
+    def linearise(self, system: AbstractSystem, coeffs, omega):
+        """Flattened residual and its Jacobian ``(R, ∂R/∂X, ∂R/∂Ω)`` in one pass.
 
         Structured AFT form, ``∂R/∂X = P (M ⊗ E'' - ∂F/∂q E - ∂F/∂q' E')`` with the per-sample
         force Jacobians from autodiff (``2 ndof`` forward passes instead of ``N``), equal to
@@ -122,8 +127,8 @@ class HarmonicBalance(eqx.Module):
             - jnp.einsum("rt,tij,ts->risj", p, fv, e1)
         )
         n = coeffs.size
-        _, jw = jax.jvp(lambda om: self.residual(system, coeffs, om), (omega,), (jnp.ones_like(omega),))
-        return jx.reshape(n, n), jw.ravel()
+        r, jw = jax.jvp(lambda om: self.residual(system, coeffs, om), (omega,), (jnp.ones_like(omega),))
+        return r.ravel(), jx.reshape(n, n), jw.ravel()
 
     def evaluate(self, coeffs, t):
         """``q(t)`` at arbitrary times for fundamental phase ``w t`` given as `t` (phases)."""
@@ -183,8 +188,7 @@ def newton_fixed_omega(system, hb: HarmonicBalance, coeffs0, omega, *, tol: floa
 
     def body(c):
         x, k, _ = c
-        r = hb.residual(system, x, omega).ravel()
-        jx, _ = hb.jacobian(system, x, omega)
+        r, jx, _ = hb.linearise(system, x, omega)
         dx = -jnp.linalg.solve(jx, r).reshape(shape)
         x_new = x + dx
         small = jnp.max(jnp.abs(dx)) < 1e-10 * (1 + jnp.max(jnp.abs(x_new)))
