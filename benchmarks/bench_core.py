@@ -66,6 +66,25 @@ def main():
     iters = int(sol.iterations)
     print(f"R=16 Newton: {iters} iterations, {1e3 * t_newton / max(iters, 1):.3f} ms per iteration")
 
+    # Floquet steps: the switch-split Magnus product against 1024 steps along the branch.
+    d16 = b16.to_numpy()
+    idx = np.linspace(0, len(d16["omega"]) - 1, 25).astype(int)
+
+    def lead(ns):
+        return np.array(
+            [
+                np.max(np.abs(hj.floquet(pair, hb, d16["coeffs"][k], d16["omega"][k], n_steps=ns).multipliers))
+                for k in idx
+            ]
+        )
+
+    ref = lead(1024)
+    errs = {ns: float(np.max(np.abs(lead(ns) - ref) / ref)) for ns in (16, 32, 64, 128)}
+    print(
+        "Floquet steps vs 1024 (max rel. error of |mu|max over 25 points): "
+        + ", ".join(f"{k}: {v:.1e}" for k, v in errs.items())
+    )
+
     # Against scipy steady states over a sample of the same Ω points.
     d = b16.to_numpy()
     pick = np.linspace(0, len(d["omega"]) - 1, args.scipy_points).astype(int)
