@@ -1,20 +1,24 @@
 """Core timings, measured in one run: compile and warm time of the baseline branch
 (Ω 0.2-2.5, with stability) at R = 8, 16, 32; the cost per Newton iteration; and the ratio
-per Ω point against scipy `solve_ivp` steady states (LSODA, 200 transient + 20 recorded
-periods, rtol 1e-8) on a sample of the branch's points.
+per Ω point against scipy `solve_ivp` steady states (LSODA on a NumPy right-hand side,
+200 transient + 20 recorded periods, rtol 1e-10) on a sample of the branch's points.
 
     python benchmarks/bench_core.py [--scipy-points 6]
 """
 
 import argparse
+import pathlib
+import sys
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import scipy.integrate
 
 import hypoidjax as hj
+
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 
 def timed(fn):
@@ -25,14 +29,16 @@ def timed(fn):
 
 
 def scipy_steady_state(pair, omega, n_transient=200, n_record=20):
-    f = jax.jit(lambda t, y: pair.vector_field(t, y, omega))
-    rhs = lambda t, y: np.asarray(f(t, jnp.asarray(y)))
+    """LSODA steady state (rtol 1e-10, the tolerance that matches our NI accuracy in
+    `bench_ni.py`) on a plain NumPy right-hand side, so no JAX dispatch is timed."""
+    from bench_ni import numpy_rhs
+
+    rhs = numpy_rhs(pair, omega)
     period = 2 * np.pi / omega
     y0 = np.array([float(pair.reference_state()[0]), 0.0])
-    rhs(0.0, y0)  # compile outside the timing
     t0 = time.perf_counter()
     sol = scipy.integrate.solve_ivp(
-        rhs, (0, (n_transient + n_record) * period), y0, method="LSODA", rtol=1e-8, atol=1e-10
+        rhs, (0, (n_transient + n_record) * period), y0, method="LSODA", rtol=1e-10, atol=1e-10
     )
     return time.perf_counter() - t0, sol
 
