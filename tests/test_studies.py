@@ -76,3 +76,12 @@ def test_ch4_existence(tmp_path):
         # The light-load, large-TE baseline has a sub-harmonic range (period doubling at ~0.67).
         assert f["subharmonic_width"][0 if fam == "load" else -1] > 0.3
     assert s["checks"]["subharmonic_shrinks_with_load"]
+
+
+def test_ch3_text_parameters_points_to_the_half_load_case(tmp_path):
+    s = _run("ch3-text-parameters", tmp_path)
+    best, base = s["best_match"], s["baseline"]
+    assert (best["Tp"], best["e3"]) == (0.5, 0.5) and best["max_rel_error_vs_text"] < 0.01
+    assert base["max_rel_error_vs_text"] > 0.2
+    # Contact loss of the linear response is the first fold to within 0.06 in Ω.
+    assert abs(base["linear_contact_loss"] - base["folds"][0]) < 0.06
