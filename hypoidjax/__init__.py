@@ -93,7 +93,12 @@ from ._solvers.continuation import (
     Branch as Branch,
     continuation as continuation,
 )
-from ._solvers.floquet import FloquetSolution as FloquetSolution, floquet as floquet, monodromy as monodromy
+from ._solvers.floquet import (
+    FloquetSolution as FloquetSolution,
+    floquet as floquet,
+    flow_monodromy as flow_monodromy,
+    monodromy as monodromy,
+)
 from ._solvers.hbm import (
     HarmonicBalance as HarmonicBalance,
     HBMSolution as HBMSolution,

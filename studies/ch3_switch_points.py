@@ -17,9 +17,7 @@ import csv
 import json
 import pathlib
 
-import diffrax as dfx
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -33,39 +31,6 @@ CONVENTIONS = {"text (side -1, g 0)": (-1.0, 0.0), "all at 0": (0.0, 0.0), "all 
 #: sharp-switch branch ends at Ω ≈ 0.446, where double-sided impact begins).
 WIDTH = 0.01
 WIDTHS = (0.05, 0.02, 0.01, 0.005)
-
-
-@eqx.filter_jit
-def _period_map(system, ys, omega):
-    """States after one excitation period from each row of `ys` (diffrax Dopri8, rtol 1e-11)."""
-    term = dfx.ODETerm(lambda t, y, w: system.vector_field(t, y, w))
-    period = 2 * jnp.pi / omega
-
-    def one(y):
-        sol = dfx.diffeqsolve(
-            term,
-            dfx.Dopri8(),
-            0.0,
-            period,
-            period / 200,
-            y,
-            args=omega,
-            stepsize_controller=dfx.PIDController(rtol=1e-11, atol=1e-11),
-            max_steps=200_000,
-        )
-        return sol.ys[-1]
-
-    return jax.vmap(one)(ys)
-
-
-def _flow_monodromy(system, y0, omega, eps=1e-6):
-    """Monodromy by central differences of the exact period map: it contains every jump
-    (saltation) of the vector field that the Magnus product on the HBM solution omits."""
-    e = jnp.eye(y0.shape[0])
-    ys = jnp.concatenate([y0 + eps * e, y0 - eps * e])
-    out = np.asarray(_period_map(system, ys, jnp.asarray(omega)))
-    m = y0.shape[0]
-    return ((out[:m] - out[m:]) / (2 * eps)).T
 
 
 def run(out: pathlib.Path, quick: bool = False) -> dict:
@@ -169,8 +134,8 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         x0 = c[0, 0] + c[1::2, 0].sum()
         v0 = w * (np.arange(1, r + 1) * c[2::2, 0]).sum()
         y0 = jnp.asarray([x0, v0])
-        mu_flow = np.max(np.abs(np.linalg.eigvals(_flow_monodromy(pair, y0, w))))
-        mu_sharp = np.max(np.abs(np.linalg.eigvals(_flow_monodromy(sharp, y0, w))))
+        mu_flow = np.max(np.abs(np.linalg.eigvals(hj.flow_monodromy(pair, y0, w))))
+        mu_sharp = np.max(np.abs(np.linalg.eigvals(hj.flow_monodromy(sharp, y0, w))))
         mu_hbm = np.max(np.abs(d["multipliers"][i]))
         impact = bool(d["xmin"][i] < 1.0)
         checks.append(

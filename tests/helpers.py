@@ -26,38 +26,3 @@ def two_dof_linear():
     k = np.array([[3.0, -1.0], [-1.0, 1.5]])
     c = 0.02 * m + 0.01 * k
     return hj.LinearSystem(m, c, k, [1.0, 0.0], [0.0, 0.5], [0.2, 0.0])
-
-
-def flow_monodromy(system, y0, omega, period, eps=1e-6, rtol=1e-11):
-    """Monodromy by central differences of the exact period map (diffrax Dopri8).
-
-    Independent of the HBM/Magnus machinery: it contains every kink and jump of the flow.
-    """
-    import diffrax as dfx
-    import equinox as eqx
-    import jax
-
-    @eqx.filter_jit
-    def period_map(system, ys, omega):
-        term = dfx.ODETerm(lambda t, y, w: system.vector_field(t, y, w))
-
-        def one(y):
-            sol = dfx.diffeqsolve(
-                term,
-                dfx.Dopri8(),
-                0.0,
-                period,
-                period / 200,
-                y,
-                args=omega,
-                stepsize_controller=dfx.PIDController(rtol=rtol, atol=rtol),
-                max_steps=100_000,
-            )
-            return sol.ys[-1]
-
-        return jax.vmap(one)(ys)
-
-    m = y0.shape[0]
-    e = jnp.eye(m)
-    out = np.asarray(period_map(system, jnp.concatenate([y0 + eps * e, y0 - eps * e]), jnp.asarray(omega)))
-    return ((out[:m] - out[m:]) / (2 * eps)).T

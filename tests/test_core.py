@@ -293,7 +293,6 @@ def test_floquet_with_switch_splitting_matches_the_exact_flow_map(baseline_branc
     """Impacts make the variational equation jump; splitting at the crossings (and saltation
     where the field jumps) must reproduce finite differences of the exact period map."""
     import equinox as eqx
-    from helpers import flow_monodromy
 
     from hypoidjax.presets import baseline_pair
 
@@ -302,7 +301,7 @@ def test_floquet_with_switch_splitting_matches_the_exact_flow_map(baseline_branc
     d = b.to_numpy()
     for i in (int(np.argmax(d["rms"])), 100):
         c, w = d["coeffs"][i], float(d["omega"][i])
-        mono = flow_monodromy(p, _state_at_zero(c, w), w, 2 * np.pi / w)
+        mono = np.asarray(hj.flow_monodromy(p, _state_at_zero(c, w), w))
         ref = np.max(np.abs(np.linalg.eigvals(mono)))
         got = float(np.max(np.abs(d["multipliers"][i])))
         assert abs(got - ref) < 3e-3 * ref  # R = 16 truncation of the orbit dominates
@@ -317,9 +316,7 @@ def test_floquet_with_switch_splitting_matches_the_exact_flow_map(baseline_branc
     sharp = asym.variational_model()
     ref = np.max(
         np.abs(
-            np.linalg.eigvals(
-                flow_monodromy(sharp, _state_at_zero(np.asarray(sol.coeffs), 0.86), 0.86, 2 * np.pi / 0.86)
-            )
+            np.linalg.eigvals(np.asarray(hj.flow_monodromy(sharp, _state_at_zero(np.asarray(sol.coeffs), 0.86), 0.86)))
         )
     )
     assert abs(got - ref) < 1e-2 * ref

@@ -172,6 +172,50 @@ def sorted_multipliers(mono) -> Complex[Array, " m"]:
     return mu[jnp.argsort(-jnp.abs(mu))]
 
 
+@eqx.filter_jit
+def _period_map(system: AbstractSystem, ys, omega, period, rtol):
+    import diffrax as dfx
+
+    term = dfx.ODETerm(lambda t, y, w: system.vector_field(t, y, w))
+
+    def one(y):
+        sol = dfx.diffeqsolve(
+            term,
+            dfx.Dopri8(),
+            0.0,
+            period,
+            period / 200,
+            y,
+            args=omega,
+            stepsize_controller=dfx.PIDController(rtol=rtol, atol=rtol),
+            max_steps=200_000,
+        )
+        return sol.ys[-1]
+
+    return jax.vmap(one)(ys)
+
+
+def flow_monodromy(system: AbstractSystem, y0, omega, *, period=None, eps: float = 1e-6, rtol: float = 1e-11):
+    """Monodromy by central differences of the period map, integrated with diffrax (Dopri8).
+
+    An independent check of [`hypoidjax.monodromy`][]: it uses neither the harmonic solution
+    nor the variational equation, so every kink and jump of the flow (saltation) is in it.
+    Its accuracy is limited by how periodic the orbit through `y0` is (e.g. the truncation of
+    a harmonic-balance solution) and by `eps`.
+
+    **Arguments:** `y0` the state ``[q, q']`` at t = 0 on the orbit; `omega` Ω; `period`
+    the orbit's period (default ``system.period(omega)``); `eps` the difference step;
+    `rtol` the integration tolerance (rtol = atol).
+    """
+    y0 = jnp.asarray(y0, float)
+    omega = jnp.asarray(omega, float)
+    period = system.period(omega) if period is None else jnp.asarray(period, float)
+    m = y0.shape[0]
+    e = jnp.eye(m)
+    out = _period_map(system, jnp.concatenate([y0 + eps * e, y0 - eps * e]), omega, period, rtol)
+    return ((out[:m] - out[m:]) / (2 * eps)).T
+
+
 class FloquetSolution(eqx.Module):
     """Monodromy matrix, Floquet multipliers (largest modulus first) and the stability flag."""
 
