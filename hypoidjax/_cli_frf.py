@@ -67,6 +67,8 @@ def run_frf(
     hj.HarmonicBalance(r, n, nu)  # validate before compiling
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    # Run twice: the first call compiles and solves, the second only solves, so run.json can
+    # report compile and solve time separately (the second run costs < 1 s warm).
     t0 = time.perf_counter()
     branch = hj.continuation(model, lo, hi, **kw)
     branch.omega.block_until_ready()

@@ -106,3 +106,12 @@ def test_start_failure_is_reported_with_no_points():
     b = hj.continuation(hj.Duffing(), 0.5, 2.0, harmonics=1, samples=16, start=start)
     assert b.result == hj.RESULTS.start_failed
     assert len(b) == 0 and not bool(b.valid.any())
+
+
+@pytest.mark.parametrize(
+    "cfg, key",
+    [({"model": {"zeta": -0.5}}, "model.zeta"), ({"model": {"k_d": [0.0, 0.1, 0.0]}}, "model.k_d")],
+)
+def test_config_value_refused_by_the_model_names_the_key_path(cfg, key):
+    with pytest.raises(ValueError, match=rf"config key '{key}': .*got .*expected"):
+        model_from_dict(cfg)

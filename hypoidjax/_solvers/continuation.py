@@ -49,13 +49,17 @@ class Branch(eqx.Module):
     stable: Bool[Array, " P"]
     label: Int[Array, " P"]
     iterations: Int[Array, " P"]
-    converged: Bool[Array, " P"]
     valid: Bool[Array, " P"]
     domega_ds: Float[Array, " P"]
     n_points: Int[Array, ""]
     result: RESULTS
     hb: HarmonicBalance
     dof: int = eqx.field(static=True, default=0)
+
+    @property
+    def converged(self) -> Bool[Array, " P"]:
+        """Per point: converged. Only converged points are ever stored, so this is `valid`."""
+        return self.valid
 
     def __len__(self) -> int:
         return int(self.n_points)
@@ -251,14 +255,12 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
 
 
 def _labels(stable, mu, ds, valid):
-    lead = mu[:, 0]
     sign_change = (jnp.sign(ds[1:]) != jnp.sign(ds[:-1])) & valid[1:]
     stab_change = (stable[1:] != stable[:-1]) & valid[1:]
     unstable_lead = jnp.where(stable[1:, None], mu[:-1], mu[1:])[:, 0]
     is_complex = jnp.abs(unstable_lead.imag) > 1e-6 * jnp.abs(unstable_lead)
     kind = jnp.where(is_complex, NEIMARK_SACKER, jnp.where(unstable_lead.real < 0, PERIOD_DOUBLING, FOLD))
     lab = jnp.where(sign_change, FOLD, jnp.where(stab_change, kind, NO_BIFURCATION))
-    del lead
     return jnp.concatenate([jnp.zeros(1, int), lab])
 
 
@@ -283,7 +285,6 @@ def _postprocess(hb, n, bufs, result, shape, opts: _Options):
         stable=stable,
         label=label,
         iterations=bufs["it"],
-        converged=valid,
         valid=valid,
         domega_ds=bufs["ds"],
         n_points=n,

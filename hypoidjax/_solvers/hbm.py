@@ -130,10 +130,6 @@ class HarmonicBalance(eqx.Module):
         r, jw = jax.jvp(lambda om: self.residual(system, coeffs, om), (omega,), (jnp.ones_like(omega),))
         return r.ravel(), jx.reshape(n, n), jw.ravel()
 
-    def evaluate(self, coeffs, t):
-        """``q(t)`` at arbitrary times for fundamental phase ``w t`` given as `t` (phases)."""
-        return basis(jnp.asarray(t), self.n_harmonics) @ coeffs
-
     def initial_coeffs(self, system: AbstractSystem):
         """Coefficients of the constant reference state (start guess)."""
         return jnp.zeros((self.ncoeff, system.ndof)).at[0].set(system.reference_state())
@@ -172,31 +168,6 @@ class HBMSolution(eqx.Module):
     @property
     def converged(self):
         return self.result == RESULTS.successful
-
-
-def newton_fixed_omega(system, hb: HarmonicBalance, coeffs0, omega, *, tol: float = 1e-10, max_steps: int = 30):
-    """Plain Newton at fixed Ω with the structured AFT Jacobian; ``(coeffs, iterations, ok)``.
-
-    The light-weight solver used inside compiled loops (continuation start). `solve_hbm` is
-    the public fixed-Ω solver (optimistix, with a damped fallback and result codes).
-    """
-    shape = coeffs0.shape
-
-    def cond(c):
-        _, k, done = c
-        return (k < max_steps) & ~done
-
-    def body(c):
-        x, k, _ = c
-        r, jx, _ = hb.linearise(system, x, omega)
-        dx = -jnp.linalg.solve(jx, r).reshape(shape)
-        x_new = x + dx
-        small = jnp.max(jnp.abs(dx)) < 1e-10 * (1 + jnp.max(jnp.abs(x_new)))
-        return x_new, k + 1, small | (jnp.max(jnp.abs(r)) < 0.01 * tol)
-
-    x, k, _ = jax.lax.while_loop(cond, body, (coeffs0, jnp.asarray(0), jnp.asarray(False)))
-    rnorm = jnp.max(jnp.abs(hb.residual(system, x, omega)))
-    return x, k, jnp.isfinite(rnorm) & (rnorm < tol)
 
 
 @eqx.filter_jit

@@ -68,6 +68,14 @@ def _series(path: str, value: Any) -> list[float]:
     return [_number(f"{path}[{i}]", v) for i, v in enumerate(value)]
 
 
+def _refused_field(error: ValueError, table: dict) -> str:
+    """The config key a model refusal is about (the model names its field as ``(name=...)``)."""
+    for key in table:
+        if any(f"({key}{c}" in str(error) for c in "= ["):
+            return key
+    return "?"
+
+
 def _check_keys(path: str, table: dict, allowed) -> None:
     for key in table:
         if key not in allowed:
@@ -90,7 +98,10 @@ def model_from_dict(cfg: dict) -> TorsionalGearPair:
         for req in ("Ip", "Ig", "lam_pd", "lam_gd", "k_d", "c_d", "Tp", "backlash"):
             if req not in kw:
                 raise _bad(f"physical.{req}", None, "a value (required)")
-        return TorsionalGearPair.from_physical(**kw)
+        try:
+            return TorsionalGearPair.from_physical(**kw)
+        except ValueError as e:
+            raise ValueError(f"config key 'physical.{_refused_field(e, phys)}': {e}") from None
     name = cfg.get("preset", "ch3-baseline")
     if not isinstance(name, str) or name not in PRESETS:
         raise _bad("preset", name, f"one of {list(PRESETS)}")
@@ -99,7 +110,6 @@ def model_from_dict(cfg: dict) -> TorsionalGearPair:
     if not isinstance(fields, dict):
         raise _bad("model", fields, "a table")
     _check_keys("model.", fields, set(SCALAR_FIELDS) | set(SERIES_FIELDS))
-    kw: dict[str, Any] = {}
     base = {f: getattr(model, f) for f in SCALAR_FIELDS + SERIES_FIELDS}
     if "Tp" in fields and "Tg" not in fields:
         base["Tg"] = None  # keep T̃g = η T̃p when only T̃p changes
@@ -107,8 +117,10 @@ def model_from_dict(cfg: dict) -> TorsionalGearPair:
         base["Tg"] = None
     for k, v in fields.items():
         base[k] = _number(f"model.{k}", v) if k in SCALAR_FIELDS else jnp.asarray(_series(f"model.{k}", v))
-    kw.update(base)
-    return TorsionalGearPair(**kw)
+    try:
+        return TorsionalGearPair(**base)
+    except ValueError as e:  # a value the model refuses: name it by its key path
+        raise ValueError(f"config key 'model.{_refused_field(e, fields)}': {e}") from None
 
 
 def solver_options(cfg: dict) -> dict:
