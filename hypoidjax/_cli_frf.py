@@ -80,7 +80,6 @@ def run_frf(
     frf_figure(branch, out / "frf.png", title=f"{spec}: period-{nu}, R = {r}")
     d = branch.to_numpy()
     i = int(np.argmax(d["rms"])) if len(d["rms"]) else 0
-    ok = bool(branch.result == hj.RESULTS.successful)
     record = {
         "version": hj.__version__,
         "config": spec,
@@ -93,7 +92,7 @@ def run_frf(
         "points": len(branch),
         "compile_seconds": (t1 - t0) - (t2 - t1),
         "solve_seconds": t2 - t1,
-        "result": "successful" if ok else str(branch.result),
+        "result": branch.result_message(),
         "turning_points": branch.turning_points(),
         "bifurcations": [{"index": k, "label": lab, "omega": w} for k, lab, w in branch.bifurcations()],
         "peak": {"omega": float(d["omega"][i]), "rms": float(d["rms"][i])} if len(d["rms"]) else None,

@@ -41,7 +41,7 @@ def branch_facts(branch) -> dict:
         turning_points_raw=[round(w, 5) for w in branch.turning_points(merge_tol=0.0)],
         peak=dict(omega=float(d["omega"][i]), rms=float(d["rms"][i])),
         n_points=int(len(d["omega"])),
-        result=str(branch.result),
+        result=branch.result_message(),
         single_sided_omega=rng(single),
         double_sided_omega=rng(double),
         double_sided_all_stable=bool(d["stable"][double].all()) if double.any() else None,

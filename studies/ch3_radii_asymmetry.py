@@ -52,7 +52,7 @@ def asymmetry_run(out, quick, names, labels, title, study):
     checks = {
         # Off the coast flank every solution of an asymmetric case solves the symmetric equations.
         "only_double_sided_range_affected": bool(max(off) < 1e-6 and (not on or max(on) > 1e-4)),
-        "branches_complete": all(f["result"].endswith("<>") for f in facts.values()),
+        "branches_complete": all(f["result"] == "successful" for f in facts.values()),
         "primary_peak_omega_rises": increasing([p["omega"] for p in peaks]),
     }
     return branches, facts, checks

@@ -64,6 +64,15 @@ class Branch(eqx.Module):
     def __len__(self) -> int:
         return int(self.n_points)
 
+    @property
+    def ok(self) -> bool:
+        """Whether the branch ended successfully (it left the frequency range)."""
+        return bool(self.result == RESULTS.successful)
+
+    def result_message(self) -> str:
+        """``"successful"`` or the message of the code the branch ended with."""
+        return "successful" if self.ok else str(self.result).split("<", 1)[-1].rstrip(">")
+
     def to_numpy(self) -> dict:
         """The valid points as NumPy arrays (and `label` as strings)."""
         n = int(self.n_points)
