@@ -115,6 +115,7 @@ from ._solvers.integrate import (
 )
 from ._system import (
     AbstractSystem as AbstractSystem,
+    LinearStructure as LinearStructure,
     Duffing as Duffing,
     LinearSystem as LinearSystem,
     Mathieu as Mathieu,

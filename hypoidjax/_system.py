@@ -18,6 +18,34 @@ from jaxtyping import Array, Float
 from ._custom_types import DOFVector
 
 
+class LinearStructure(eqx.Module):
+    """The constant linear part of a system and the coordinates where the rest acts.
+
+    A system exposing it promises, for every ``(t, q, q', Ω)``,
+
+    $$F(t, q, \\dot q; \\Omega) = f_e(t; \\Omega) - C \\dot q - K q + B\\, g(t, B^T q, B^T \\dot q; \\Omega),$$
+
+    with ``f_e`` = `system.external_force` (independent of the state), ``g`` =
+    `system.reduced_force` (the nonlinear and time-varying rest, acting through the few columns
+    of ``B``) and ``M`` = `system.mass_matrix()`. ``K`` includes any linear reference spring the
+    system moves out of ``g`` (e.g. the mean mesh stiffness along the mean line of action), so
+    that the dynamic stiffness ``K - (rω)² M + i rω C`` is invertible for every harmonic r ≥ 1
+    and, on the complement of `rigid_modes`, for r = 0.
+
+    - `M`, `C`, `K`: ``(ndof, ndof)`` constant matrices.
+    - `basis`: ``B``, ``(ndof, m)``; the condensed harmonic balance solves for the harmonics of
+      the ``m`` coordinates ``z = Bᵀ q`` only.
+    - `rigid_modes`: ``(ndof, k)`` null vectors of ``K`` (free rigid-body motions, e.g. the
+      free rotation of a driveline between engine and load); ``k`` may be 0.
+    """
+
+    M: Float[Array, "ndof ndof"]
+    C: Float[Array, "ndof ndof"]
+    K: Float[Array, "ndof ndof"]
+    basis: Float[Array, "ndof m"]
+    rigid_modes: Float[Array, "ndof k"]
+
+
 class AbstractSystem(eqx.Module):
     """Base class of every dynamical system hypoidjax solves.
 
@@ -52,6 +80,32 @@ class AbstractSystem(eqx.Module):
         Floquet splits its steps at their crossings and applies saltation matrices there.
         """
         return jnp.zeros((0,))
+
+    def rigid_modes(self) -> Float[Array, "ndof k"]:
+        """Free rigid-body motions ``(ndof, k)`` (default none, k = 0).
+
+        Along these the mean equation is singular and the solution is defined up to a
+        constant: the harmonic balance fixes the gauge (zero mean along each mode) and Floquet
+        leaves their neutral multipliers out of the stability test.
+        """
+        return jnp.zeros((self.ndof, 0))
+
+    def structure(self) -> "LinearStructure | None":
+        """The constant linear part and the nonlinear coordinates (default ``None``: none).
+
+        Systems that return a [`hypoidjax.LinearStructure`][] also implement
+        `external_force` and `reduced_force`; the condensed harmonic balance then works on
+        the harmonics of ``Bᵀ q`` only. Systems without it use the full residual.
+        """
+        return None
+
+    def external_force(self, t, omega) -> DOFVector:
+        """State-independent excitation ``f_e(t; Ω)`` (only for systems with a `structure`)."""
+        raise NotImplementedError(f"{type(self).__name__} has no linear structure")
+
+    def reduced_force(self, t, z, zdot, omega):
+        """Nonlinear/time-varying rest ``g(t, Bᵀq, Bᵀq'; Ω)`` of shape ``(m,)`` (with a `structure`)."""
+        raise NotImplementedError(f"{type(self).__name__} has no linear structure")
 
     def variational_model(self) -> "AbstractSystem":
         """The system whose variational equation Floquet uses (default: itself)."""
