@@ -134,6 +134,20 @@ class HarmonicBalance(eqx.Module):
         """Coefficients of the constant reference state (start guess)."""
         return jnp.zeros((self.ncoeff, system.ndof)).at[0].set(system.reference_state())
 
+    def unknown_shape(self, system: AbstractSystem) -> tuple[int, int]:
+        """Shape of the Newton unknowns: all DOFs' coefficients ``(2R+1, ndof)``."""
+        return (self.ncoeff, system.ndof)
+
+    def full_coeffs(self, system: AbstractSystem, x, omega):
+        """All DOFs' coefficients ``(2R+1, ndof)`` from the unknowns (the identity here)."""
+        del system, omega
+        return x
+
+    def reduce_coeffs(self, system: AbstractSystem, coeffs, omega):
+        """The unknowns from all DOFs' coefficients (the identity here)."""
+        del system, omega
+        return coeffs
+
 
 def default_samples(n_harmonics: int) -> int:
     """Default AFT samples for R harmonics: 16 R rounded up to a power of two (≥ 64)."""
