@@ -20,8 +20,12 @@ from .._fourier import basis
 from .._results import RESULTS
 from .._system import AbstractSystem
 from .._validation import check_int
+from . import floquet as _floquet
 from .floquet import default_floquet_steps, monodromy, sorted_multipliers
 from .hbm import HarmonicBalance, signal_statistics, solve_hbm
+
+
+FORMULATIONS = ("auto", "full", "condensed")
 
 
 #: Bifurcation labels stored per point (the change between point i-1 and i).
@@ -32,7 +36,8 @@ NO_BIFURCATION, FOLD, PERIOD_DOUBLING, NEIMARK_SACKER = range(4)
 class Branch(eqx.Module):
     """A continued branch of periodic solutions; rows ``i < n_points`` are valid, in order.
 
-    Per point: `omega` (Ω), `coeffs` ``(2R+1, ndof)``, `mean`, `rms` (of the output DOF minus
+    Per point: `omega` (Ω), `coeffs` ``(2R+1, ndof)`` (all DOFs, whatever the discretisation's
+    unknowns), `unknowns` (the flattened Newton unknowns ``x`` of `hb`, for restarts), `mean`, `rms` (of the output DOF minus
     its mean), `xmax`, `xmin`, `multipliers` (Floquet, largest modulus first), `stable`,
     `label` (index into `BIFURCATION_LABELS`: the stability change between this point and the
     previous one), `iterations` (Newton), `converged`, `valid`, and `domega_ds` (tangent's Ω
@@ -41,6 +46,7 @@ class Branch(eqx.Module):
 
     omega: Float[Array, " P"]
     coeffs: Float[Array, "P ncoeff ndof"]
+    unknowns: Float[Array, "P N"]
     mean: Float[Array, " P"]
     rms: Float[Array, " P"]
     xmax: Float[Array, " P"]
@@ -53,7 +59,7 @@ class Branch(eqx.Module):
     domega_ds: Float[Array, " P"]
     n_points: Int[Array, ""]
     result: RESULTS
-    hb: HarmonicBalance
+    hb: eqx.Module
     dof: int = eqx.field(static=True, default=0)
 
     @property
@@ -185,30 +191,41 @@ def _bordered_newton(system, hb, shape, u_pred, tau, tol, max_steps):
     return u, k, ok, jx, jw
 
 
+def _multipliers(system, mono):
+    """Floquet multipliers, largest modulus first, without the neutral rigid-mode pairs."""
+    fn = getattr(_floquet, "system_multipliers", None)
+    return sorted_multipliers(mono) if fn is None else fn(system, mono)
+
+
+def _point_multipliers(system, hb, u, shape, floquet_steps):
+    x, w = u[:-1].reshape(shape), u[-1]
+    mono = monodromy(system, hb, hb.full_coeffs(system, x, w), w, floquet_steps)
+    return _multipliers(system, mono)
+
+
 @eqx.filter_jit
 def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts: _Options):
     """The compiled loop. Point 0 is solved by the same bordered Newton with the border
     ``τ = ±e_Ω`` (which pins Ω = `omega_start`), so one traced corrector serves every point."""
     shape = x0.shape
-    ndof = shape[1]
     nu = x0.size + 1
     p = opts.max_points
     if opts.damped_start:
-        x0 = solve_hbm(system, omega_start, hb, x0, atol=0.1 * opts.tol).coeffs
+        x0 = hb.reduce_coeffs(system, solve_hbm(system, omega_start, hb, x0, atol=0.1 * opts.tol).coeffs, omega_start)
+    u_start = jnp.concatenate([x0.ravel(), omega_start[None]])
+    n_mu = jax.eval_shape(lambda u: _point_multipliers(system, hb, u, shape, opts.floquet_steps), u_start).shape[0]
 
     def multipliers(u):
         if not opts.stability:
-            return jnp.full(2 * ndof, jnp.nan + 0j)
-        mono = monodromy(system, hb, u[:-1].reshape(shape), u[-1], opts.floquet_steps)
-        return sorted_multipliers(mono)
+            return jnp.full(n_mu, jnp.nan + 0j)
+        return _point_multipliers(system, hb, u, shape, opts.floquet_steps)
 
     bufs = dict(
         u=jnp.zeros((p, nu)),
-        mu=jnp.zeros((p, 2 * ndof), complex),
+        mu=jnp.zeros((p, n_mu), complex),
         it=jnp.zeros(p, int),
         ds=jnp.zeros(p),
     )
-    u_start = jnp.concatenate([x0.ravel(), omega_start[None]])
     e_omega = jnp.zeros(nu).at[-1].set(direction)
     init = (jnp.asarray(0), u_start, e_omega, jnp.zeros(()), jnp.asarray(False), RESULTS.successful, bufs)
 
@@ -274,11 +291,11 @@ def _labels(stable, mu, ds, valid):
 
 
 @eqx.filter_jit
-def _postprocess(hb, n, bufs, result, shape, opts: _Options):
+def _postprocess(system, hb, n, bufs, result, shape, opts: _Options):
     p = opts.max_points
     valid = jnp.arange(p) < n
     u = bufs["u"]
-    coeffs = u[:, :-1].reshape(p, *shape)
+    coeffs = jax.vmap(lambda x, w: hb.full_coeffs(system, x.reshape(shape), w))(u[:, :-1], u[:, -1])
     stats = jax.vmap(lambda c: signal_statistics(hb, c, opts.dof))(coeffs)
     mu = bufs["mu"]
     stable = jnp.where(opts.stability, jnp.abs(mu[:, 0]) <= 1 + opts.stable_tol, False) & valid
@@ -286,6 +303,7 @@ def _postprocess(hb, n, bufs, result, shape, opts: _Options):
     return Branch(
         omega=u[:, -1],
         coeffs=coeffs,
+        unknowns=u[:, :-1],
         mean=stats[0],
         rms=stats[1],
         xmax=stats[2],
@@ -303,6 +321,44 @@ def _postprocess(hb, n, bufs, result, shape, opts: _Options):
     )
 
 
+def _discretisation(system, hb, formulation, harmonics, samples, subharmonic):
+    """The discretisation object `continuation` works with (see its `hb`, `formulation`)."""
+    if formulation not in FORMULATIONS:
+        raise ValueError(f"`continuation(formulation={formulation!r})`: expected one of {FORMULATIONS}.")
+    if hb is not None:
+        return hb
+    if formulation == "auto":
+        formulation = "condensed" if system.structure() is not None else "full"
+    if formulation == "condensed":
+        try:
+            from .condensed import CondensedHarmonicBalance
+        except ImportError as err:
+            raise ValueError(
+                '`continuation(formulation="condensed")`: the condensed harmonic balance is not available '
+                f"({err}); use formulation=\"full\"."
+            ) from None
+        return CondensedHarmonicBalance(harmonics, samples, subharmonic)
+    return HarmonicBalance(harmonics, samples, subharmonic)
+
+
+def _start_unknowns(system, hb, start, omega):
+    """The start unknowns from `start` (all DOFs' coefficients or the unknowns themselves)."""
+    shape = tuple(hb.unknown_shape(system))
+    if start is None:
+        x0 = jnp.asarray(hb.initial_coeffs(system), float)
+        return x0.reshape(shape)
+    x0 = jnp.asarray(start, float)
+    full = (hb.ncoeff, system.ndof)
+    if x0.shape == shape:
+        return x0
+    if x0.shape == full:
+        return jnp.asarray(hb.reduce_coeffs(system, x0, jnp.asarray(omega)), float).reshape(shape)
+    raise ValueError(
+        f"`continuation(start=...)` has shape {x0.shape}; expected all DOFs' coefficients {full} "
+        f"or the unknowns {shape}."
+    )
+
+
 def continuation(
     system: AbstractSystem,
     omega_min: float,
@@ -311,6 +367,8 @@ def continuation(
     harmonics: int = 16,
     samples: int | None = None,
     subharmonic: int = 1,
+    hb=None,
+    formulation: str = "auto",
     start=None,
     start_omega: float | None = None,
     direction: int = 1,
@@ -334,9 +392,15 @@ def continuation(
 
     - `system`: any [`hypoidjax.AbstractSystem`][].
     - `omega_min`, `omega_max`: the frequency range (dimensionless for the gear pair).
-    - `harmonics`, `samples`, `subharmonic`: R, n and ν of [`hypoidjax.HarmonicBalance`][].
-    - `start`: start coefficients ``(2R+1, ndof)``; default the linear response about the
-      system's reference state (the first Newton step from it is the linearised HBM solution).
+    - `harmonics`, `samples`, `subharmonic`: R, n and ν of the discretisation.
+    - `hb`: any discretisation object (the protocol of [`hypoidjax.HarmonicBalance`][]);
+      overrides `harmonics`, `samples`, `subharmonic` and `formulation`.
+    - `formulation`: ``"full"`` ([`hypoidjax.HarmonicBalance`][] on all DOFs),
+      ``"condensed"`` (`CondensedHarmonicBalance`, the harmonics of the nonlinear
+      coordinates only) or ``"auto"``: condensed when ``system.structure()`` is not ``None``.
+    - `start`: start coefficients, either all DOFs' ``(2R+1, ndof)`` or the discretisation's
+      unknowns; default ``hb.initial_coeffs(system)``, the reference state (the first Newton
+      step from it is the linearised HBM solution).
     - `start_omega`: where the branch starts (default: `omega_min` for `direction` +1,
       `omega_max` for -1). With `start` this continues from any known solution, e.g. a
       period-2ν solution found by branch switching or from a time-integration state.
@@ -355,8 +419,8 @@ def continuation(
 
     **Returns:** a [`hypoidjax.Branch`][].
     """
-    hb = HarmonicBalance(harmonics, samples, subharmonic)
     w = "continuation"
+    hb = _discretisation(system, hb, formulation, harmonics, samples, subharmonic)
     lo, hi = float(omega_min), float(omega_max)
     if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0 or hi <= lo:
         raise ValueError(
@@ -374,9 +438,11 @@ def continuation(
         )
     if not 0 <= dof < system.ndof:
         raise ValueError(f"`{w}(dof={dof!r})`: expected 0 <= dof < ndof = {system.ndof}.")
-    x0 = hb.initial_coeffs(system) if start is None else jnp.asarray(start, float)
-    if x0.shape != (hb.ncoeff, system.ndof):
-        raise ValueError(f"`{w}(start=...)` has shape {x0.shape}; expected {(hb.ncoeff, system.ndof)}.")
+    if start_omega is None:
+        start_omega = lo if direction > 0 else hi
+    if not lo <= float(start_omega) <= hi:
+        raise ValueError(f"`{w}(start_omega={start_omega!r})`: expected a value in [{lo}, {hi}].")
+    x0 = _start_unknowns(system, hb, start, float(start_omega))
     opts = _Options(
         max_points=max_points,
         newton_steps=newton_steps,
@@ -391,13 +457,9 @@ def continuation(
         stable_tol=jnp.asarray(stable_tol, float),
         cos_max_turn=jnp.asarray(np.cos(np.deg2rad(max_turn_deg)), float),
     )
-    if start_omega is None:
-        start_omega = lo if direction > 0 else hi
-    if not lo <= float(start_omega) <= hi:
-        raise ValueError(f"`{w}(start_omega={start_omega!r})`: expected a value in [{lo}, {hi}].")
     lo_a, hi_a, st_a = jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(float(start_omega))
     n, result, bufs = _continue(system, hb, lo_a, hi_a, st_a, x0, jnp.asarray(float(direction)), opts)
-    branch = _postprocess(hb, n, bufs, result, x0.shape, opts)
+    branch = _postprocess(system, hb, n, bufs, result, x0.shape, opts)
     if throw:
         branch = branch.result.error_if(branch, branch.result != RESULTS.successful)
     return branch
