@@ -197,7 +197,7 @@ def test_bad_input_refused():
 
 
 def test_study_ch6_housing_identification(tmp_path):
-    from hypoidjax._cli_study import run_study
+    from hypoidjax.studies import run_study
 
     s = run_study("ch6-housing-identification", tmp_path, quick=True)
     lines = (tmp_path / "poles.csv").read_text().splitlines()

@@ -161,7 +161,7 @@ def test_bad_input_refused():
 
 
 def test_study_ch7_propshaft_modes(tmp_path):
-    from hypoidjax._cli_study import run_study
+    from hypoidjax.studies import run_study
 
     s = run_study("ch7-propshaft-modes", tmp_path, quick=True)
     header = (tmp_path / "modes.csv").read_text().splitlines()[0]

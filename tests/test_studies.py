@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from hypoidjax._cli_study import run_study
+from hypoidjax.studies import run_study
 
 
 def _run(name, tmp_path):

@@ -5,16 +5,17 @@ Text: single-sided impact from Ω ≈ 0.8064 where the curve veers left, double-
 """
 
 import pathlib
-import sys
 
 import numpy as np
 
+import hypoidjax as hj
+from hypoidjax.plotting import branches as bplot
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-import _branch_family as bf  # noqa: E402
+from . import _common as bf
 
-import hypoidjax as hj  # noqa: E402
-from hypoidjax.plotting import branches as bplot  # noqa: E402
+
+NAME = "ch3-validation"
+DESCRIPTION = "Fig 3.3: multi-term HBM against NI sweeps (RMS and mean) for the baseline"
 
 
 TEXT = dict(turning_points=[0.8064, 0.7116], peak_omega=0.8439)
@@ -88,7 +89,3 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         ni_period1_points=int(np.sum(np.asarray(up.period) == 1) + np.sum(np.asarray(down.period) == 1)),
     )
     return bf.dump(out, summary)
-
-
-if __name__ == "__main__":
-    bf.main(run)

@@ -20,16 +20,16 @@ import csv
 import json
 import pathlib
 
-import matplotlib
-
-
-matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
 import hypoidjax as hj
 from hypoidjax._components import housing as hs
 from hypoidjax._components.modal_id import _pole_props
+
+
+NAME = "ch6-housing-identification"
+DESCRIPTION = "Chapter 6 (section 6.5.1, Figs 6.3-6.5): identify the Table 6.2 housing back from its FRFs"
 
 
 NOISE = 0.01
@@ -190,9 +190,3 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     )
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
-
-
-if __name__ == "__main__":
-    from hypoidjax._cli_study import script_main
-
-    script_main(run, __doc__)

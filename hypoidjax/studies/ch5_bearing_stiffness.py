@@ -13,15 +13,15 @@ import csv
 import json
 import pathlib
 
-import matplotlib
-
-
-matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
 import hypoidjax  # noqa: F401
 from hypoidjax._components.bearing import TABLE_5_1_BEARINGS, calibrate_to_band, kxx_over_angle, table_bearing
+
+
+NAME = "ch5-bearing-stiffness"
+DESCRIPTION = "Fig 5.6: k_xx of the Table 5.1 bearings over 0-30° of roller orbit, ISO/TS 16281 vs calibrated"
 
 
 def _stats(k):
@@ -79,9 +79,3 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     summary["text"] = {"1": {"min": 2510e6, "max": 2550e6}}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
-
-
-if __name__ == "__main__":
-    from hypoidjax._cli_study import script_main
-
-    script_main(run, __doc__)

@@ -6,16 +6,17 @@ Text: 0.45 primary, no impact; 0.95 period 2, double-sided; 1.18 chaotic, double
 """
 
 import pathlib
-import sys
 
 import numpy as np
 
+import hypoidjax as hj
+from hypoidjax.plotting import branches as bplot
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-import _branch_family as bf  # noqa: E402
+from . import _common as bf
 
-import hypoidjax as hj  # noqa: E402
-from hypoidjax.plotting import branches as bplot  # noqa: E402
+
+NAME = "ch4-baseline"
+DESCRIPTION = "Figs 4.1-4.7: baseline period-1/2/3 branches, NI bifurcation diagram and five motions"
 
 
 TEXT_CLASSES = {
@@ -145,7 +146,3 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         ],
     )
     return bf.dump(out, summary)
-
-
-if __name__ == "__main__":
-    bf.main(run)

@@ -25,6 +25,10 @@ import hypoidjax as hj
 from hypoidjax.presets import baseline_pair
 
 
+NAME = "ch3-switch-points"
+DESCRIPTION = "Drive/coast switch-point conventions and the saltation terms of the Floquet multipliers"
+
+
 CONVENTIONS = {"text (side -1, g 0)": (-1.0, 0.0), "all at 0": (0.0, 0.0), "all at -1": (-1.0, -1.0)}
 #: Blend width of the switch (`TorsionalGearPair.switch_width`): with asymmetric radii the
 #: sharp switch makes the sampled residual discontinuous and Newton stalls (measured: the
@@ -34,9 +38,6 @@ WIDTHS = (0.05, 0.02, 0.01, 0.005)
 
 
 def run(out: pathlib.Path, quick: bool = False) -> dict:
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from hypoidjax.plotting.frf import plot_branch
@@ -185,9 +186,3 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
-
-
-if __name__ == "__main__":
-    from hypoidjax._cli_study import script_main
-
-    script_main(run, __doc__)

@@ -11,16 +11,16 @@ import csv
 import json
 import pathlib
 
-import matplotlib
-
-
-matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
 import hypoidjax  # noqa: F401
 from hypoidjax._components.bearing import calibrate_to_band
 from hypoidjax._components.shaft import DEFAULT_SHAFT_DIAMETER, shaft_assembly_example
+
+
+NAME = "ch5-support-stiffness"
+DESCRIPTION = "Support stiffness matrices (eq 5.6) of the Fig 5.5 pinion and gear shaft-bearing assemblies"
 
 
 LABELS = ["x", "y", "z", "thx", "thy", "thz"]
@@ -100,9 +100,3 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
-
-
-if __name__ == "__main__":
-    from hypoidjax._cli_study import script_main
-
-    script_main(run, __doc__)

@@ -10,7 +10,7 @@ from hypoidjax.plotting import branches as bplot
 
 
 def settings(quick: bool) -> dict:
-    """Discretisation of the studies: R = 8 quick, 16 full (the lead's converged value)."""
+    """Discretisation of the studies: R = 8 quick, 16 full (converged at R = 16, README)."""
     return dict(
         harmonics=8 if quick else 16,
         step=0.02,
@@ -99,12 +99,6 @@ def family(out: pathlib.Path, quick: bool, names: list[str], labels: list[str], 
 def dump(out, summary: dict) -> dict:
     (pathlib.Path(out) / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     return summary
-
-
-def main(run):
-    from hypoidjax._cli_study import script_main
-
-    script_main(run)
 
 
 def ni_settings(quick: bool) -> dict:

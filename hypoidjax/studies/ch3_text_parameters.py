@@ -21,6 +21,10 @@ import hypoidjax as hj
 from hypoidjax.presets import baseline_pair
 
 
+NAME = "ch3-text-parameters"
+DESCRIPTION = "Fig 3.3 numbers: which load and TE amplitude they belong to (fixed T̃p x |ẽ3| scan)"
+
+
 TEXT = (0.8064, 0.7116, 0.8439)  # single-sided fold, double-sided fold, peak
 
 
@@ -72,9 +76,6 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
                     row["max_rel_error_vs_text"],
                 ]
             )
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -102,9 +103,3 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     )
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
-
-
-if __name__ == "__main__":
-    from hypoidjax._cli_study import script_main
-
-    script_main(run, __doc__)

@@ -6,13 +6,14 @@ one interval at high TE / light load.
 """
 
 import pathlib
-import sys
 
 import numpy as np
 
+from . import _common as bf
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-import _branch_family as bf  # noqa: E402
+
+NAME = "ch4-existence"
+DESCRIPTION = "Figs 4.12-4.13: existence ranges of sub-harmonic and chaotic motion over load and TE"
 
 
 def total(ranges):
@@ -74,7 +75,3 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         "chaos_grows_with_te": w("te", "chaos_width")[-1] >= w("te", "chaos_width")[0],
     }
     return bf.dump(out, summary)
-
-
-if __name__ == "__main__":
-    bf.main(run)

@@ -5,12 +5,12 @@ period 2 at 1.84 → period 1 at 1.94. |ẽ3| = 0.115: period 1 → double-sided
 """
 
 import pathlib
-import sys
+
+from ._families import jumps_study
 
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-import _branch_family as bf  # noqa: E402
-from ch4_load import jumps_study  # noqa: E402
+NAME = "ch4-te"
+DESCRIPTION = "Figs 4.10-4.11: period-2 HBM branches and NI sweep-up bifurcation diagrams for |ẽ3| = 0.225, 0.115"
 
 
 TEXT_JUMPS = {"ch4-te-0.225": [0.99, 1.21, 1.84, 1.94], "ch4-te-0.115": None}
@@ -18,7 +18,3 @@ TEXT_JUMPS = {"ch4-te-0.225": [0.99, 1.21, 1.84, 1.94], "ch4-te-0.115": None}
 
 def run(out: pathlib.Path, quick: bool = False) -> dict:
     return jumps_study(out, quick, list(TEXT_JUMPS), TEXT_JUMPS, "ch4-te", "Figs 4.10: static TE |ẽ3| = 0.225, 0.115")
-
-
-if __name__ == "__main__":
-    bf.main(run)

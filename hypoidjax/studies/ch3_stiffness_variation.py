@@ -5,12 +5,12 @@ frequency and the peak value of the primary resonance.
 """
 
 import pathlib
-import sys
+
+from ._families import variation_run
 
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-import _branch_family as bf  # noqa: E402
-from ch3_radii_variation import variation_run  # noqa: E402
+NAME = "ch3-stiffness-variation"
+DESCRIPTION = "Fig 3.6: effect of the mesh stiffness variation (k̃2, k̃3) = m (-0.0405, 0.0294), m ∈ {1, 2, 4, 6, 8}"
 
 
 VALUES = (1, 2, 4, 6, 8)
@@ -28,7 +28,3 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         "ch3-stiffness-variation",
         "super-harmonic peaks amplified; primary resonance frequency and peak value rise",
     )
-
-
-if __name__ == "__main__":
-    bf.main(run)

@@ -16,16 +16,16 @@ import csv
 import json
 import pathlib
 
-import matplotlib
-
-
-matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import scipy.linalg
 
 import hypoidjax as hj
 from hypoidjax._components.propshaft import BOUNDARY_CONDITIONS, TEXT_FIFTH_BENDING_HZ
+
+
+NAME = "ch7-propshaft-modes"
+DESCRIPTION = "Chapter 7 (section 7.3, Table 7.1): bending modes of the propeller shaft and their CMS reduction"
 
 
 THEORIES = {"euler-bernoulli": True, "timoshenko": False}
@@ -135,9 +135,3 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     )
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
-
-
-if __name__ == "__main__":
-    from hypoidjax._cli_study import script_main
-
-    script_main(run, __doc__)

@@ -6,12 +6,13 @@ at the single- to double-sided transition.
 """
 
 import pathlib
-import sys
+
+from . import _common as bf
+from ._families import asymmetry_run
 
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-import _branch_family as bf  # noqa: E402
-from ch3_radii_asymmetry import asymmetry_run  # noqa: E402
+NAME = "ch3-stiffness-asymmetry"
+DESCRIPTION = "Fig 3.7: effect of the mesh stiffness asymmetry rk ∈ {0.25, 0.5, 1.0, 2.0, 4.0}"
 
 
 VALUES = (0.25, 0.5, 1.0, 2.0, 4.0)
@@ -37,7 +38,3 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         text="only double-sided range affected; frequency rises with rk; rk = 0.25, 0.5: double-sided stable, no jump",
     )
     return bf.dump(out, summary)
-
-
-if __name__ == "__main__":
-    bf.main(run)
