@@ -66,7 +66,6 @@ from ._components.propshaft import (
     shaft_interface_to_pinion as shaft_interface_to_pinion,
     table_7_1_propshaft as table_7_1_propshaft,
 )
-from ._components.reduction import reduce_to_torsional as reduce_to_torsional
 from ._components.shaft import (
     ShaftBearingAssembly as ShaftBearingAssembly,
     shaft_assembly_example as shaft_assembly_example,
@@ -120,6 +119,7 @@ from ._system import (
     LinearSystem as LinearSystem,
     Mathieu as Mathieu,
 )
+from ._systems.builders import reduce_to_torsional as reduce_to_torsional
 from ._systems.torsional import (
     DimensionalScales as DimensionalScales,
     TorsionalGearPair as TorsionalGearPair,

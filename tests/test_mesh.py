@@ -16,7 +16,7 @@ from hypoidjax._components.mesh_synthesis import (
     spiral_bevel_mesh,
     synthesise,
 )
-from hypoidjax._components.reduction import reduce_to_torsional, rigid_support_matrices, spin_radius_series
+from hypoidjax._systems.builders import reduce_to_torsional, rigid_support_matrices, spin_radius_series
 
 
 def _rot(axis, ang):

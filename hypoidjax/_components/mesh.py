@@ -20,7 +20,7 @@ drive flanks close; the generalised mesh forces are ``-h_l F_m`` (eq 5.15). The 
 flank is stored in the same sense (its `n` is minus the coast contact force direction), so
 ``δ`` keeps one meaning and the dead zone ``f(δ - e0; b)`` of eq 5.19 covers both flanks.
 Frames must make ``λ_pz, λ_gz > 0`` on the drive flank (positive spins close the drive
-flanks); [`reduce_to_torsional`][] checks it.
+flanks); [`hypoidjax.reduce_to_torsional`][] checks it.
 
 Evaluated unit vectors are renormalised (a truncated Fourier series of a unit vector is not
 exactly unit).
@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._fourier import FourierSeries
-from .._systems.torsional import backlash as deadzone
+from .._physics import backlash as deadzone
 from .._validation import check_array, check_finite, check_positive
 
 

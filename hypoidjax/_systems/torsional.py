@@ -15,6 +15,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._fourier import FourierSeries
+from .._physics import backlash as backlash
 from .._system import AbstractSystem
 from .._validation import check_finite, check_nonnegative, check_positive
 
@@ -27,11 +28,6 @@ def _series(x) -> FourierSeries:
         return x
     x = jnp.atleast_1d(jnp.asarray(x, float))
     return FourierSeries(x)
-
-
-def backlash(x, b=1.0):
-    """Backlash (dead-zone) function ``f(x) = x - b (x > b), 0 (|x| <= b), x + b (x < -b)``."""
-    return x - jnp.clip(x, -b, b)
 
 
 class DimensionalScales(eqx.Module):

@@ -1,4 +1,4 @@
-"""The bridge from chapter 5 to chapter 3: a spatial mesh with rigid supports → the torsional pair.
+"""System builders. The bridge from chapter 5 to chapter 3: a spatial mesh with rigid supports → the torsional pair.
 
 With rigid supports only the spins θpz, θgz move, so ``δ = λ_pz θ_p + λ_gz θ_g`` and the
 spatial model is exactly the physical two-DOF model of eq 3.1ff with ``λp = λ_pz``,
@@ -10,10 +10,10 @@ model has a single TE series). [`reduce_to_torsional`][] passes these to
 import jax.numpy as jnp
 import numpy as np
 
+from .._components.mesh import MeshFlank, MeshModel
 from .._fourier import FourierSeries
-from .._systems.torsional import TorsionalGearPair
 from .._validation import check_array
-from .mesh import MeshFlank, MeshModel
+from .torsional import TorsionalGearPair
 
 
 def spin_radius_series(flank: MeshFlank, body: str, n_samples: int = 64) -> FourierSeries:
