@@ -28,6 +28,7 @@ def test_sweep_writes_csv_and_plot(tmp_path, capsys):
             "2",
             "--out",
             str(tmp_path),
+            "--quiet",
             *FAST,
         ]
     )
@@ -38,7 +39,7 @@ def test_sweep_writes_csv_and_plot(tmp_path, capsys):
     assert [float(r["omega"]) for r in rows] == pytest.approx([0.6, 0.5, 0.4])
     assert rows[-1]["period"] == "1" and rows[-1]["impact"] == "none"  # linear at Ω = 0.4
     assert (tmp_path / "sweep.png").stat().st_size > 1000
-    assert capsys.readouterr().err == ""  # no progress bar when stderr is not a terminal
+    assert capsys.readouterr().err == ""  # --quiet: no progress line
 
 
 def test_simulate_writes_summary_and_figures(tmp_path):

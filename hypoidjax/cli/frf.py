@@ -1,50 +1,54 @@
-"""``hypoidjax frf PRESET_OR_CONFIG --out DIR``: the period-ν frequency response by HBM + continuation."""
+"""``hypoidjax frf PRESET_OR_CONFIG --out DIR``: the period-ν frequency response by HBM + continuation.
 
-import csv
-import json
-import pathlib
+Writes ``DIR/branch.csv`` (one row per continuation point), ``DIR/frf.png`` and
+``DIR/run.json`` (inputs, resolved model, timings, result, turning points and bifurcations).
+"""
+
 import time
 
 import numpy as np
 
+from ..io import prepare_output_dir, write_csv, write_json
+from ._common import add_config_argument, add_out_argument
 
-def _write_csv(path, branch):
+
+BRANCH_COLUMNS = [
+    "omega",
+    "mean",
+    "rms",
+    "stable",
+    "xmax",
+    "xmin",
+    "max_abs_multiplier",
+    "bifurcation",
+    "newton_iterations",
+    "converged",
+]
+
+
+def branch_rows(branch) -> tuple[list[dict], list[str]]:
+    """The ``branch.csv`` rows and columns: summaries, then the coefficients of coordinate 0."""
     d = branch.to_numpy()
     mu = np.abs(d["multipliers"])
     ncoef = d["coeffs"].shape[1]
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(
-            [
-                "omega",
-                "mean",
-                "rms",
-                "stable",
-                "xmax",
-                "xmin",
-                "max_abs_multiplier",
-                "bifurcation",
-                "newton_iterations",
-                "converged",
-            ]
-            + [f"x{j}" for j in range(ncoef)]
+    columns = BRANCH_COLUMNS + [f"x{j}" for j in range(ncoef)]
+    rows = []
+    for i in range(len(d["omega"])):
+        row = dict(
+            omega=float(d["omega"][i]),
+            mean=float(d["mean"][i]),
+            rms=float(d["rms"][i]),
+            stable=bool(d["stable"][i]),
+            xmax=float(d["xmax"][i]),
+            xmin=float(d["xmin"][i]),
+            max_abs_multiplier=float(mu[i, 0]),
+            bifurcation=d["label"][i],
+            newton_iterations=int(d["iterations"][i]),
+            converged=bool(d["converged"][i]),
         )
-        for i in range(len(d["omega"])):
-            w.writerow(
-                [
-                    f"{d['omega'][i]:.10g}",
-                    f"{d['mean'][i]:.10g}",
-                    f"{d['rms'][i]:.10g}",
-                    int(d["stable"][i]),
-                    f"{d['xmax'][i]:.10g}",
-                    f"{d['xmin'][i]:.10g}",
-                    f"{mu[i, 0]:.10g}",
-                    d["label"][i],
-                    int(d["iterations"][i]),
-                    int(d["converged"][i]),
-                ]
-                + [f"{v:.10g}" for v in d["coeffs"][i, :, 0]]
-            )
+        row.update({f"x{j}": float(v) for j, v in enumerate(d["coeffs"][i, :, 0])})
+        rows.append(row)
+    return rows, columns
 
 
 def run_frf(
@@ -60,13 +64,12 @@ def run_frf(
     r = pick(harmonics, "harmonics", 16)
     nu = pick(subharmonic, "subharmonic", 1)
     n = pick(samples, "samples", None)
-    lo = omega_min if omega_min is not None else opts.get("omega_min", 0.2)
-    hi = omega_max if omega_max is not None else opts.get("omega_max", 2.5)
+    lo = pick(omega_min, "omega_min", 0.2)
+    hi = pick(omega_max, "omega_max", 2.5)
     mp = pick(max_points, "max_points", 2000)
     kw = dict(harmonics=r, samples=n, subharmonic=nu, max_points=mp)
     hj.HarmonicBalance(r, n, nu)  # validate before compiling
-    out = pathlib.Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_output_dir(out)
     # Run twice: the first call compiles and solves, the second only solves, so run.json can
     # report compile and solve time separately (the second run costs < 1 s warm).
     t0 = time.perf_counter()
@@ -76,7 +79,8 @@ def run_frf(
     branch = hj.continuation(model, lo, hi, **kw)
     branch.omega.block_until_ready()
     t2 = time.perf_counter()
-    _write_csv(out / "branch.csv", branch)
+    rows, columns = branch_rows(branch)
+    write_csv(out / "branch.csv", rows, columns)
     frf_figure(branch, out / "frf.png", title=f"{spec}: period-{nu}, R = {r}")
     d = branch.to_numpy()
     i = int(np.argmax(d["rms"])) if len(d["rms"]) else 0
@@ -100,7 +104,7 @@ def run_frf(
     if model.scales is not None and record["peak"]:
         record["peak"]["frequency_hz"] = float(model.scales.omega_to_hz(record["peak"]["omega"]))
         record["peak"]["rms_um"] = float(model.scales.x_to_um(record["peak"]["rms"]))
-    (out / "run.json").write_text(json.dumps(record, indent=2))
+    write_json(out / "run.json", record)
     return record
 
 
@@ -123,8 +127,8 @@ def _cmd(args) -> int:
 
 def add_parser(sub) -> None:
     p = sub.add_parser("frf", help="frequency response by harmonic balance and arc-length continuation")
-    p.add_argument("config", metavar="PRESET_OR_CONFIG", help="preset name or TOML config path")
-    p.add_argument("--out", required=True, help="output directory")
+    add_config_argument(p)
+    add_out_argument(p)
     p.add_argument("--harmonics", type=int, default=None, help="R, number of harmonics (default 16)")
     p.add_argument("--samples", type=int, default=None, help="AFT samples per period (default 16R, power of 2)")
     p.add_argument("--subharmonic", type=int, default=None, help="ν for period-ν solutions (default 1)")

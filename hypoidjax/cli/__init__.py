@@ -1,0 +1,58 @@
+"""``hypoidjax`` command line: a thin layer over the public API.
+
+Each command is one module of this package exposing ``add_parser(subparsers)``, which registers
+its parser with ``func=`` set to the handler ``(args) -> int``; `COMMANDS` lists them in the
+order ``hypoidjax --help`` shows them.
+
+Exit codes: 0 success, 1 the computation finished but did not succeed everywhere (the files
+are written and say where), 2 bad input or an output path that cannot be written (one line on
+stderr naming the option, config key or path).
+"""
+
+import argparse
+import sys
+
+from . import frf, presets, simulate, studies, study, sweep
+
+
+COMMANDS = (frf, sweep, simulate, study, presets, studies)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``hypoidjax`` argument parser with every command of `COMMANDS`."""
+    from .. import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="hypoidjax",
+        description="Nonlinear dynamics of hypoid gear drivelines (JAX). "
+        "Start with `hypoidjax presets` and `hypoidjax frf ch3-baseline --out out/`.",
+    )
+    parser.add_argument("--version", action="version", version=f"hypoidjax {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in COMMANDS:
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Run the command line `argv` (default ``sys.argv[1:]``); returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, OSError) as e:  # bad input or an unwritable path: one clear line
+        print(f"hypoidjax {args.command}: error: {_one_line(e)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"hypoidjax {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _one_line(e: Exception) -> str:
+    if isinstance(e, OSError) and e.filename is not None and e.strerror:
+        return f"{e.strerror}: '{e.filename}'"
+    return " ".join(str(e).split())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,66 @@
+"""Options and output shared by the commands."""
+
+import sys
+import time
+
+
+class Progress:
+    """A progress line on stderr: redrawn in place on a terminal, otherwise one line at most
+    every `interval` seconds (and at the end); silent with ``quiet=True``."""
+
+    def __init__(self, label: str, *, quiet: bool = False, interval: float = 5.0, stream=None):
+        self.label = label
+        self.quiet = quiet
+        self.interval = interval
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.start = time.monotonic()
+        self.last = -float("inf")
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        now = time.monotonic()
+        final = done >= total
+        if not self.tty and not final and now - self.last < self.interval:
+            return
+        self.last = now
+        elapsed = now - self.start
+        eta = elapsed / done * (total - done) if 0 < done < total else 0.0
+        text = f"{self.label}: {done}/{total} ({100 * done / max(total, 1):.0f}%), {elapsed:.0f} s"
+        if 0 < done < total:
+            text += f", about {eta:.0f} s left"
+        if self.tty:
+            self.stream.write("\r" + text + ("\n" if final else ""))
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+
+def add_config_argument(p) -> None:
+    p.add_argument(
+        "config",
+        metavar="PRESET_OR_CONFIG",
+        help="preset name (list them with `hypoidjax presets`) or path to a TOML config (see docs/configs.md)",
+    )
+
+
+def add_out_argument(p) -> None:
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder (required); created before computing, results written atomically",
+    )
+
+
+def add_quiet_argument(p) -> None:
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+
+
+def add_cache_argument(p) -> None:
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not use the persistent JAX compilation cache (~/.cache/hypoidjax/jax or $HYPOIDJAX_CACHE_DIR)",
+    )
