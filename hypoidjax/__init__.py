@@ -106,10 +106,10 @@ from ._solvers.hbm import (
     solve_hbm as solve_hbm,
 )
 from ._solvers.integrate import (
+    IntegrationOptions as IntegrationOptions,
     LyapunovResult as LyapunovResult,
     SteadyState as SteadyState,
     lyapunov_exponent as lyapunov_exponent,
-    scipy_reference as scipy_reference,
     steady_state as steady_state,
 )
 from ._system import (

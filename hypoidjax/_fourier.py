@@ -132,3 +132,24 @@ def fit_samples(values, n_harmonics: int) -> FourierSeries:
     e = basis(phase, n_harmonics)
     c, *_ = np.linalg.lstsq(e, values, rcond=None)
     return FourierSeries(c)
+
+
+def state_at(hb, coeffs, omega, t=0.0):
+    """The state ``[q, q']`` at time `t` of a periodic solution given by harmonic coefficients.
+
+    **Arguments:**
+
+    - `hb`: the discretisation the coefficients belong to (any object with `n_harmonics` and
+      `fundamental(omega)`, e.g. [`hypoidjax.HarmonicBalance`][]).
+    - `coeffs`: full coefficients ``(2R+1, ndof)`` in the layout above, harmonics of the
+      fundamental ``w = hb.fundamental(omega)`` (``Ω/ν``).
+    - `omega`: excitation frequency Ω.
+    - `t`: time (scalar or array of any shape); ``t = 0`` is excitation phase 0.
+
+    **Returns:** ``[q(t), q'(t)]``, shape ``(*t.shape, 2 ndof)``, with ``q' = w dq/dφ``.
+    """
+    c = jnp.asarray(coeffs, float)
+    w = hb.fundamental(omega)
+    e = basis(w * jnp.asarray(t, float), hb.n_harmonics)
+    d = jnp.asarray(derivative_matrix(hb.n_harmonics))
+    return jnp.concatenate([e @ c, w * (e @ (d @ c))], axis=-1)

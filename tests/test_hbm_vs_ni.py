@@ -7,14 +7,14 @@ are checked at other stable points of the branch against NI (the branch found by
 the period doubling is checked against NI in ``test_subharmonics.py``).
 """
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import hypoidjax as hj
+from hypoidjax._fourier import state_at
 from hypoidjax._solvers.analysis import summarise
 from hypoidjax._solvers.integrate import steady_state
-from hypoidjax._workflows.subharmonics import _state0, branch_from_state
+from hypoidjax._workflows.subharmonics import branch_from_state
 
 
 def _ni_check(system, hb, d, idx, nu, n_transient=60, n_record=12):
@@ -22,7 +22,7 @@ def _ni_check(system, hb, d, idx, nu, n_transient=60, n_record=12):
     out = []
     for i in idx:
         w = float(d["omega"][i])
-        y0 = _state0(hb, jnp.asarray(d["coeffs"][i]), w)
+        y0 = state_at(hb, d["coeffs"][i], w)
         ss = steady_state(system, w, y0, n_transient=n_transient, n_record=n_record, samples_per_period=64)
         s = summarise(ss.y, 64)
         assert bool(ss.ok)

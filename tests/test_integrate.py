@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from reference import scipy_reference
 
 import hypoidjax as hj
 from hypoidjax.presets import baseline_pair
@@ -19,7 +20,7 @@ def _reference_error(pair, omega, n_periods=10):
     y0 = np.asarray(hj.steady_state(pair, omega, n_transient=300, n_record=1, samples_per_period=1).y_final)
     vf = jax.jit(lambda t, y: pair.vector_field(t, y, omega))
     T = 2 * np.pi / omega
-    ref, n_events = hj.scipy_reference(
+    ref, n_events = scipy_reference(
         lambda t, y: np.asarray(vf(t, y)), y0, np.arange(n_periods + 1) * T, switches=SWITCHES
     )
     ss = hj.steady_state(pair, omega, y0, n_transient=0, n_record=n_periods, samples_per_period=1)
@@ -121,5 +122,7 @@ def test_bad_inputs_are_refused():
         hj.steady_state(d, 1.0, rtol=-1.0)
     with pytest.raises(ValueError, match="solver"):
         hj.steady_state(d, 1.0, solver="euler")
+    with pytest.raises(ValueError, match="n_samples"):
+        hj.steady_state(d, 1.0, n_samples=3)
     with pytest.raises(ValueError, match="v0"):
         hj.lyapunov_exponent(d, 1.0, v0=jnp.ones(3))

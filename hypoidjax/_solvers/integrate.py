@@ -10,7 +10,7 @@ with a kinked derivative at ``x̃ = ±1``; where drive and coast parameters diff
 field itself jumps at the side switch. The default integrator (`diffrax.Dopri8` with a
 `diffrax.PIDController`, ``rtol = atol = 1e-10``) has no event location: its error
 estimator sees the kink and shrinks the step there. Against a scipy DOP853 reference at
-``rtol = 1e-12`` that restarts at every switch ([`hypoidjax.scipy_reference`][],
+``rtol = 1e-12`` that restarts at every switch (``tests/reference.py``,
 ``tests/test_integrate.py``), starting on the attractor, the state after 20 excitation
 periods agrees to 9e-9 (ch3 baseline, period-2 double-sided impact at Ω = 0.95, 60 switch
 crossings), 5e-9 (period-3 at Ω = 1.75) and 1.3e-8 for an asymmetric pair whose vector field
@@ -22,6 +22,8 @@ compare transients over few periods only. No smoothed
 backlash is offered.
 """
 
+import dataclasses
+
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -29,19 +31,114 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
 from .._system import AbstractSystem
-from .._validation import check_int, check_positive
+from .._validation import check_array, check_int, check_positive
 
 
-__all__ = ["LyapunovResult", "SteadyState", "lyapunov_exponent", "scipy_reference", "steady_state"]
+__all__ = [
+    "IntegrationOptions",
+    "LyapunovResult",
+    "SteadyState",
+    "initial_state",
+    "integrate_steady_state",
+    "lyapunov_exponent",
+    "resolve_options",
+    "steady_state",
+]
+
+_ADAPTIVE = {"dopri8": dfx.Dopri8, "tsit5": dfx.Tsit5, "dopri5": dfx.Dopri5}
+_FIXED = ("rk8-switch",)
+SOLVER_NAMES = (*_ADAPTIVE, *_FIXED)
+
+_float = lambda x: jnp.asarray(x, float)
 
 
-def integrator_solver(name: str = "dopri8") -> dfx.AbstractAdaptiveSolver:
-    """The diffrax solver behind a name: ``"dopri8"`` (default), ``"tsit5"`` or ``"dopri5"``."""
-    solvers = {"dopri8": dfx.Dopri8, "tsit5": dfx.Tsit5, "dopri5": dfx.Dopri5}
-    try:
-        return solvers[name]()
-    except KeyError:
-        raise ValueError(f"`integrator_solver(name=...)` got {name!r}; expected one of {sorted(solvers)}.") from None
+class IntegrationOptions(eqx.Module):
+    """How to integrate: the solver, its tolerances or step, and the record to keep.
+
+    One object shared by [`hypoidjax.steady_state`][], [`hypoidjax.lyapunov_exponent`][],
+    [`hypoidjax.sequential_sweep`][], [`hypoidjax.bifurcation_diagram`][],
+    [`hypoidjax.branch_from_state`][], the existence maps and the CLI. Fields that select
+    code (solver name, counts) are static; tolerances and the step bound are array leaves.
+
+    **Fields:**
+
+    - `solver`: ``"dopri8"`` (default), ``"tsit5"`` or ``"dopri5"``: adaptive diffrax solvers
+      with a `diffrax.PIDController`; ``"rk8-switch"``: the fixed-step eighth-order
+      Dormand-Prince scheme with the steps split at every zero of `system.switch_functions`
+      (the fast path for batches; see the module notes for its accuracy).
+    - `rtol`, `atol`: tolerances of the adaptive solvers (> 0; unused by ``"rk8-switch"``).
+    - `max_steps`: step budget of the whole run (adaptive: accepted plus rejected steps;
+      ``"rk8-switch"``: steps including the ones that end at a switch); exhausting it gives
+      ``result = diffrax.RESULTS.max_steps_reached``.
+    - `samples_per_period`: record samples per excitation period (≥ 1).
+    - `n_transient`: discarded excitation periods before the record (≥ 0).
+    - `n_record`: recorded excitation periods (≥ 1).
+    - `steps_per_period`: ``"rk8-switch"`` only: steps per excitation period, rounded up to a
+      multiple of `samples_per_period` (≥ 1).
+    - `max_step`: ``"rk8-switch"`` only: upper bound on the step in the system's time unit
+      (``inf``: none); at low Ω it keeps the step a fraction of the natural period.
+    - `n_locate`: ``"rk8-switch"`` only: Newton iterations (each one step) that place a step end
+      on a switch surface (≥ 1).
+    """
+
+    solver: str = eqx.field(static=True, default="dopri8")
+    rtol: Float[Array, ""] = eqx.field(converter=_float, default=1e-10)
+    atol: Float[Array, ""] = eqx.field(converter=_float, default=1e-10)
+    max_steps: int = eqx.field(static=True, default=1_000_000)
+    samples_per_period: int = eqx.field(static=True, default=64)
+    n_transient: int = eqx.field(static=True, default=200)
+    n_record: int = eqx.field(static=True, default=50)
+    steps_per_period: int = eqx.field(static=True, default=128)
+    max_step: Float[Array, ""] = eqx.field(converter=_float, default=float("inf"))
+    n_locate: int = eqx.field(static=True, default=2)
+
+    def __check_init__(self):
+        w = "IntegrationOptions"
+        if self.solver not in SOLVER_NAMES:
+            raise ValueError(f"`{w}(solver=...)` got {self.solver!r}; expected one of {list(SOLVER_NAMES)}.")
+        check_positive(w, "rtol", self.rtol)
+        check_positive(w, "atol", self.atol)
+        check_int(w, "max_steps", self.max_steps, 1)
+        check_int(w, "samples_per_period", self.samples_per_period, 1)
+        check_int(w, "n_transient", self.n_transient, 0)
+        check_int(w, "n_record", self.n_record, 1)
+        check_int(w, "steps_per_period", self.steps_per_period, 1)
+        check_array(w, "max_step", self.max_step, lambda a: a > 0, "a number > 0 (inf: no bound)")
+        check_int(w, "n_locate", self.n_locate, 1)
+
+    @property
+    def fixed_step(self) -> bool:
+        """Whether the solver is the fixed-step switch-splitting scheme."""
+        return self.solver in _FIXED
+
+    def replace(self, **changes) -> "IntegrationOptions":
+        """A copy with some fields changed (validated again)."""
+        return resolve_options("IntegrationOptions.replace", self, changes)
+
+
+_FIELDS = tuple(f.name for f in dataclasses.fields(IntegrationOptions))
+
+
+def resolve_options(
+    where: str, options: "IntegrationOptions | None", overrides: dict, **defaults
+) -> IntegrationOptions:
+    """`options` (or ``IntegrationOptions(**defaults)``) with the keyword `overrides` applied.
+
+    Functions that take an `options` argument also accept its fields as keywords; an unknown
+    keyword is a ValueError naming it and `where`.
+    """
+    unknown = sorted(set(overrides) - set(_FIELDS))
+    if unknown:
+        raise ValueError(
+            f"`{where}` got unexpected keyword(s) {unknown}; expected IntegrationOptions fields {list(_FIELDS)}."
+        )
+    if options is None:
+        options = IntegrationOptions(**defaults)
+    elif not isinstance(options, IntegrationOptions):
+        raise ValueError(f"`{where}(options=...)` got {type(options).__name__}; expected an IntegrationOptions.")
+    if not overrides:
+        return options
+    return IntegrationOptions(**({f: getattr(options, f) for f in _FIELDS} | overrides))
 
 
 class SteadyState(eqx.Module):
@@ -87,84 +184,200 @@ class SteadyState(eqx.Module):
         return self.y.shape[-2] // self.samples_per_period
 
 
-def _options(where, n_transient, n_record, samples_per_period, rtol, atol, max_steps):
-    check_int(where, "n_transient", n_transient, 0)
-    check_int(where, "n_record", n_record, 1)
-    check_int(where, "samples_per_period", samples_per_period, 1)
-    check_int(where, "max_steps", max_steps, 1)
-    check_positive(where, "rtol", rtol)
-    check_positive(where, "atol", atol)
-
-
-def _term(system: AbstractSystem) -> dfx.ODETerm:
-    return dfx.ODETerm(lambda t, y, omega: system.vector_field(t, y, omega))
-
-
-def _initial_state(system: AbstractSystem, y0):
+def initial_state(system: AbstractSystem, y0, where: str = "steady_state"):
+    """``y0`` as a float array of shape ``(2 ndof,)``, or ``[system.reference_state(), 0]`` for ``None``."""
     if y0 is None:
         q0 = jnp.asarray(system.reference_state(), float)
         return jnp.concatenate([q0, jnp.zeros_like(q0)])
     y0 = jnp.asarray(y0, float)
     if y0.shape != (2 * system.ndof,):
-        raise ValueError(f"`steady_state(y0=...)` got shape {y0.shape}; expected ({2 * system.ndof},) = [q, q'].")
+        raise ValueError(f"`{where}(y0=...)` got shape {y0.shape}; expected ({2 * system.ndof},) = [q, q'].")
     return y0
 
 
-@eqx.filter_jit
-def _steady_state(system, omega, y0, n_transient, n_record, samples_per_period, rtol, atol, max_steps, solver):
+def _adaptive_record(system, omega, y0, n_transient, options):
     period = system.period(omega)
+    spp = options.samples_per_period
     t0 = n_transient * period
-    n = n_record * samples_per_period
-    dt = period / samples_per_period
+    n = options.n_record * spp
+    dt = period / spp
     ts = t0 + jnp.arange(n) * dt
     # The end state is saved with SaveAt(t1=True), exactly at the last step: a save time
     # equal to t1 computed twice may differ by an ulp under XLA fusion (seen under vmap) and
     # diffrax refuses save times beyond t1.
     t1 = t0 + n * dt
     sol = dfx.diffeqsolve(
-        _term(system),
-        solver,
+        dfx.ODETerm(lambda t, y, om: system.vector_field(t, y, om)),
+        _ADAPTIVE[options.solver](),
         t0=0.0,
         t1=t1,
         dt0=period / 64,
         y0=y0,
         args=omega,
         saveat=dfx.SaveAt(ts=ts, t1=True),
-        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
-        max_steps=max_steps,
+        stepsize_controller=dfx.PIDController(rtol=options.rtol, atol=options.atol),
+        max_steps=options.max_steps,
         throw=False,
     )
-    ys = sol.ys
-    finite = jnp.all(jnp.isfinite(ys))
-    result = dfx.RESULTS.where(finite | (sol.result != dfx.RESULTS.successful), sol.result, dfx.RESULTS.nonfinite)
+    steps = sol.stats["num_steps"] + sol.stats["num_rejected_steps"]
+    return ts, sol.ys[:-1], sol.ys[-1], sol.result, steps
+
+
+# Dormand-Prince 8(7) (diffrax's tableau): with a fixed step only the eighth-order solution is
+# used; its last stage (weight 0) is not evaluated.
+_TABLEAU = dfx.Dopri8.tableau
+_RK_C = [0.0, *map(float, _TABLEAU.c)]
+_RK_A = [[float(x) for x in row] for row in _TABLEAU.a_lower]
+_RK_B = [float(x) for x in _TABLEAU.b_sol]
+_N_STAGES = max(i for i, b in enumerate(_RK_B) if b != 0.0) + 1
+
+
+def _rk8_step(field, t, y, k1, h):
+    """One eighth-order step of length `h` from ``(t, y)`` with ``k1 = field(t, y)``."""
+    ks = [k1]
+    for i in range(1, _N_STAGES):
+        row = _RK_A[i - 1]
+        inc = sum(row[j] * ks[j] for j in range(i) if row[j] != 0.0)
+        ks.append(field(t + _RK_C[i] * h, y + h * inc))
+    return y + h * sum(_RK_B[j] * ks[j] for j in range(_N_STAGES) if _RK_B[j] != 0.0)
+
+
+def _hermite_root(g0, d0, g1, d1, n_iter: int = 4):
+    """Root θ in [0, 1] of the cubic Hermite interpolant of ``g`` (values `g0`, `g1`, slopes
+    `d0`, `d1` per unit θ) that changes sign on [0, 1]: secant start, safeguarded Newton."""
+    theta = jnp.clip(g0 / jnp.where(g0 != g1, g0 - g1, 1.0), 0.0, 1.0)
+    for _ in range(n_iter):
+        th2, th3 = theta**2, theta**3
+        h00, h10, h01, h11 = 2 * th3 - 3 * th2 + 1, th3 - 2 * th2 + theta, -2 * th3 + 3 * th2, th3 - th2
+        p = h00 * g0 + h10 * d0 + h01 * g1 + h11 * d1
+        dp = (6 * th2 - 6 * theta) * (g0 - g1) + (3 * th2 - 4 * theta + 1) * d0 + (3 * th2 - 2 * theta) * d1
+        theta = jnp.clip(theta - p / jnp.where(dp != 0, dp, 1.0), 0.0, 1.0)
+    return theta
+
+
+def _switch_record(system, omega, y0, n_transient, options):
+    """Fixed-step Dopri8 with every step split at the first zero of the switch functions.
+
+    Each iteration tries the step to the next grid point. If a switch function changes sign
+    over it, the crossing is estimated from the cubic Hermite interpolant of ``g`` along the
+    trial step and refined by `n_locate` steps from the same start (Newton on the step length,
+    with ``dg/dt = ∇g · q'``). The step ends just short of the surface (1e-7 of the change
+    of ``g`` over the step, so no stage of the located step lands on the far side when
+    the field jumps there) and an explicit Euler step of twice that distance crosses it.
+    The next iteration starts there, towards the same grid point.
+    """
+    n = system.ndof
+    period = system.period(omega)
+    spp = options.samples_per_period
+    per_sample = jnp.maximum(-(-options.steps_per_period // spp), jnp.ceil(period / (spp * options.max_step))).astype(
+        int
+    )
+    h = period / (spp * per_sample)
+    field = lambda t, y: system.vector_field(t, y, omega)
+
+    def switches(y):
+        g, dg = jax.jvp(system.switch_functions, (y[:n],), (y[n:],))
+        return jnp.atleast_1d(g), jnp.atleast_1d(dg)
+
+    def iterate(state):
+        k, t, y, n_iter, result = state
+        t_next = (k + 1) * h
+        hh = t_next - t
+        k1 = field(t, y)
+        y_trial = _rk8_step(field, t, y, k1, hh)
+        g0, d0 = switches(y)
+        g1, d1 = switches(y_trial)
+        crossed = (g0 >= 0) != (g1 >= 0)
+        theta = jnp.where(crossed, _hermite_root(g0, hh * d0, g1, hh * d1), jnp.inf)
+        j = jnp.argmin(theta)
+        any_cross = jnp.any(crossed)
+        # Aim just short of the surface, on the side the step starts from.
+        target = jnp.where(g0[j] >= 0, 1.0, -1.0) * 1e-7 * jnp.abs(g1[j] - g0[j])
+        s = jnp.where(any_cross, theta[j], 1.0) * hh
+        for _ in range(options.n_locate - 1):
+            ys = _rk8_step(field, t, y, k1, s)
+            gs, ds = switches(ys)
+            s = jnp.clip(s - (gs[j] - target) / jnp.where(ds[j] != 0, ds[j], 1.0), 0.0, hh)
+        ys = _rk8_step(field, t, y, k1, s)
+        gs, ds = switches(ys)
+        # Euler across: twice the remaining distance (and at least a few ulps of t).
+        dt_cross = 2 * jnp.abs(gs[j]) / jnp.maximum(jnp.abs(ds[j]), 1e-300) + 1e-14 * (1 + jnp.abs(t))
+        dt_cross = jnp.minimum(dt_cross, hh - s)
+        y_land = ys + dt_cross * field(t + s, ys)
+        t_land = t + s + dt_cross
+        arrive = ~any_cross | (t_land >= t_next)
+        y_new = jnp.where(any_cross, y_land, y_trial)
+        t_new = jnp.where(arrive, t_next, t_land)
+        k_new = jnp.where(arrive, k + 1, k)
+        ok = jnp.all(jnp.isfinite(y_new))
+        result = dfx.RESULTS.where(ok, result, dfx.RESULTS.nonfinite)
+        y_new = jnp.where(ok, y_new, y)
+        return k_new, t_new, y_new, n_iter + 1, result
+
+    def advance(state, k_target):
+        def going(st):
+            k, _, _, n_iter, result = st
+            return (k < k_target) & (n_iter < options.max_steps) & (result == dfx.RESULTS.successful)
+
+        st = jax.lax.while_loop(going, iterate, state)
+        k, _, _, n_iter, result = st
+        result = dfx.RESULTS.where(
+            (k >= k_target) | (result != dfx.RESULTS.successful), result, dfx.RESULTS.max_steps_reached
+        )
+        return st[:4] + (result,)
+
+    k_rec = (jnp.round(n_transient) * spp * per_sample).astype(int)
+    state = (jnp.asarray(0), jnp.asarray(0.0, float), y0, jnp.asarray(0), dfx.RESULTS.successful)
+    state = advance(state, k_rec)
+
+    def sample(st, i):
+        return advance(st, k_rec + (i + 1) * per_sample), st[2]
+
+    n_samples = options.n_record * spp
+    state, ys = jax.lax.scan(sample, state, jnp.arange(n_samples))
+    ts = n_transient * period + jnp.arange(n_samples) * (period / spp)
+    return ts, ys, state[2], state[4], state[3]
+
+
+@eqx.filter_jit
+def integrate_steady_state(system: AbstractSystem, omega, y0, n_transient, options: IntegrationOptions) -> SteadyState:
+    """The compiled core of [`hypoidjax.steady_state`][], for callers that batch or scan it.
+
+    No input checks: `y0` has shape ``(2 ndof,)`` (see [`initial_state`][]) and `n_transient`
+    is a float array (traced, so one compilation serves every transient length;
+    `options.n_transient` is not read). Works under `jax.vmap` and inside `jax.lax.scan`.
+    """
+    if options.fixed_step:
+        ts, ys, y_final, result, steps = _switch_record(system, omega, y0, n_transient, options)
+    else:
+        ts, ys, y_final, result, steps = _adaptive_record(system, omega, y0, n_transient, options)
+    finite = jnp.all(jnp.isfinite(ys)) & jnp.all(jnp.isfinite(y_final))
+    result = dfx.RESULTS.where(finite | (result != dfx.RESULTS.successful), result, dfx.RESULTS.nonfinite)
     return SteadyState(
         omega=jnp.asarray(omega, float),
         t=ts,
-        y=ys[:-1],
-        y_final=ys[-1],
+        y=ys,
+        y_final=y_final,
         result=result,
-        num_steps=sol.stats["num_steps"] + sol.stats["num_rejected_steps"],
-        samples_per_period=samples_per_period,
+        num_steps=steps,
+        samples_per_period=options.samples_per_period,
     )
 
 
+def kernel_options(options: IntegrationOptions) -> IntegrationOptions:
+    """`options` with `n_transient` set to 0, so that compiled kernels taking the transient
+    length as a traced argument are shared between transient lengths."""
+    return options.replace(n_transient=0) if options.n_transient else options
+
+
 def steady_state(
-    system: AbstractSystem,
-    omega,
-    y0=None,
-    *,
-    n_transient: int = 200,
-    n_record: int = 50,
-    samples_per_period: int = 64,
-    rtol: float = 1e-10,
-    atol: float = 1e-10,
-    max_steps: int = 1_000_000,
-    solver: str = "dopri8",
+    system: AbstractSystem, omega, y0=None, options: IntegrationOptions | None = None, **overrides
 ) -> SteadyState:
     """Integrate `system` at excitation frequency `omega` and keep the steady-state record.
 
-    Integrates from ``t = 0`` (excitation phase 0) over ``n_transient`` excitation periods,
-    discarded, then ``n_record`` periods sampled `samples_per_period` times each.
+    Integrates from ``t = 0`` (excitation phase 0) over `options.n_transient` excitation
+    periods, discarded, then `options.n_record` periods sampled `options.samples_per_period`
+    times each.
 
     **Arguments:**
 
@@ -172,44 +385,43 @@ def steady_state(
     - `omega`: excitation frequency Ω (scalar; traced, so no recompilation per Ω).
     - `y0`: initial state ``[q, q']`` (shape ``(2 ndof,)``); default
       ``[system.reference_state(), 0]``.
-    - `n_transient`, `n_record`, `samples_per_period`: static integer counts.
-    - `rtol`, `atol`: `diffrax.PIDController` tolerances.
-    - `max_steps`: step budget of the whole run; exhausting it gives
-      ``result = diffrax.RESULTS.max_steps_reached`` (never a silently truncated run).
-    - `solver`: ``"dopri8"`` (default), ``"tsit5"`` or ``"dopri5"``.
+    - `options`: an [`hypoidjax.IntegrationOptions`][] (default ``IntegrationOptions()``:
+      Dopri8, ``rtol = atol = 1e-10``, 200 transient and 50 recorded periods, 64 samples each).
+    - further keywords named like its fields (``n_transient=...``, ``solver=...``) override
+      single fields.
 
-    **Returns:** a [`hypoidjax.SteadyState`][]; check `.ok` / `.result`.
+    **Returns:** a [`hypoidjax.SteadyState`][]; check `.ok` / `.result`. A run that exhausts
+    `max_steps` has ``result = diffrax.RESULTS.max_steps_reached`` (never a silently
+    truncated run).
 
     Works under `jax.vmap` over `omega` and `y0` (``in_axes=(None, 0, 0)``).
     """
-    _options("steady_state", n_transient, n_record, samples_per_period, rtol, atol, max_steps)
-    y0 = _initial_state(system, y0)
-    return _steady_state(
-        system,
-        jnp.asarray(omega, float),
-        y0,
-        jnp.asarray(n_transient, float),  # traced: no recompilation per transient length
-        n_record,
-        samples_per_period,
-        rtol,
-        atol,
-        max_steps,
-        integrator_solver(solver),
-    )
+    options = resolve_options("steady_state", options, overrides)
+    y0 = initial_state(system, y0)
+    n_transient = jnp.asarray(options.n_transient, float)
+    return integrate_steady_state(system, jnp.asarray(omega, float), y0, n_transient, kernel_options(options))
+
+
+def tangent_field(system: AbstractSystem, omega):
+    """Vector field ``(t, (y, v)) -> (f(t, y; Ω), (∂f/∂y) v)`` of the state and a tangent vector.
+
+    The variational equation as a `jax.jvp` of `system.vector_field`, so the kinks of the
+    force enter as the integrator sees them; jumps (saltation) are not included.
+    """
+
+    def field(t, z, args=None):
+        y, v = z
+        return jax.jvp(lambda yy: system.vector_field(t, yy, omega), (y,), (v,))
+
+    return field
 
 
 @eqx.filter_jit
-def _lyapunov(system, omega, y0, v0, n_periods, rtol, atol, max_steps, solver):
+def _lyapunov(system, omega, y0, v0, n_periods, options):
     period = system.period(omega)
-
-    def augmented(t, z, args):
-        y, v = z
-        f = lambda yy: system.vector_field(t, yy, omega)
-        dy, dv = jax.jvp(f, (y,), (v,))
-        return dy, dv
-
-    term = dfx.ODETerm(augmented)
-    controller = dfx.PIDController(rtol=rtol, atol=atol)
+    term = dfx.ODETerm(tangent_field(system, omega))
+    controller = dfx.PIDController(rtol=options.rtol, atol=options.atol)
+    solver = _ADAPTIVE[options.solver]()
 
     def one_period(carry, k):
         y, v, result, steps = carry
@@ -222,7 +434,7 @@ def _lyapunov(system, omega, y0, v0, n_periods, rtol, atol, max_steps, solver):
             y0=(y, v),
             saveat=dfx.SaveAt(t1=True),
             stepsize_controller=controller,
-            max_steps=max_steps,
+            max_steps=options.max_steps,
             throw=False,
         )
         y1, v1 = sol.ys[0][-1], sol.ys[1][-1]
@@ -264,13 +476,12 @@ def lyapunov_exponent(
     system: AbstractSystem,
     omega,
     y0=None,
+    options: IntegrationOptions | None = None,
     *,
     n_periods: int = 200,
     v0=None,
-    rtol: float = 1e-9,
-    atol: float = 1e-9,
-    max_steps_per_period: int = 100_000,
-    solver: str = "dopri8",
+    max_steps_per_period: int | None = None,
+    **overrides,
 ) -> LyapunovResult:
     """Largest Lyapunov exponent from the variational equation, renormalised every period.
 
@@ -289,82 +500,24 @@ def lyapunov_exponent(
     **Arguments:**
 
     - `system`, `omega`, `y0`: as for [`hypoidjax.steady_state`][] (`y0` at phase 0).
+    - `options`: an [`hypoidjax.IntegrationOptions`][] with an adaptive `solver`; its `rtol`,
+      `atol` and `max_steps` (here the step budget of each period) are used. Default:
+      Dopri8 at ``rtol = atol = 1e-9``, 100 000 steps per period. Field keywords override it.
     - `n_periods`: number of excitation periods averaged (static).
     - `v0`: initial tangent vector; default all ones.
-    - `rtol`, `atol`, `max_steps_per_period`, `solver`: integrator options.
+    - `max_steps_per_period`: the same as ``max_steps=...``.
     """
     where = "lyapunov_exponent"
+    if max_steps_per_period is not None:
+        overrides["max_steps"] = max_steps_per_period
+    options = resolve_options(where, options, overrides, rtol=1e-9, atol=1e-9, max_steps=100_000)
+    if options.fixed_step:
+        raise ValueError(
+            f"`{where}(solver=...)` got {options.solver!r}; expected an adaptive solver {list(_ADAPTIVE)}."
+        )
     check_int(where, "n_periods", n_periods, 1)
-    check_int(where, "max_steps_per_period", max_steps_per_period, 1)
-    check_positive(where, "rtol", rtol)
-    check_positive(where, "atol", atol)
-    y0 = _initial_state(system, y0)
+    y0 = initial_state(system, y0, where)
     v0 = jnp.ones_like(y0) if v0 is None else jnp.asarray(v0, float)
     if v0.shape != y0.shape:
-        raise ValueError(f"`lyapunov_exponent(v0=...)` got shape {v0.shape}; expected {y0.shape}.")
-    return _lyapunov(
-        system,
-        jnp.asarray(omega, float),
-        y0,
-        v0,
-        n_periods,
-        rtol,
-        atol,
-        max_steps_per_period,
-        integrator_solver(solver),
-    )
-
-
-def scipy_reference(fun, y0, t_eval, *, switches=(), rtol=1e-12, atol=1e-12, method="DOP853"):
-    """Tight-tolerance reference solution with `scipy.integrate.solve_ivp`, restarted at switches.
-
-    The integration is stopped at every crossing of a switching surface ``y[i] = value`` (an
-    event, located to machine precision) and restarted there, so no step straddles a kink or
-    a jump of the vector field. Used to measure the accuracy of [`hypoidjax.steady_state`][].
-    Needs scipy (a test dependency); NumPy in, NumPy out.
-
-    **Arguments:**
-
-    - `fun`: ``fun(t, y) -> dy/dt`` on NumPy arrays.
-    - `y0`: initial state at ``t_eval[0]``.
-    - `t_eval`: increasing output times.
-    - `switches`: ``(index, value)`` pairs: the surfaces ``y[index] = value``.
-    - `rtol`, `atol`, `method`: passed to `solve_ivp`.
-
-    **Returns:** ``(ys, n_events)``: states at `t_eval` (``len(t_eval) x len(y0)``) and the
-    number of switch crossings met.
-    """
-    import numpy as np
-    from scipy.integrate import solve_ivp
-
-    def event(i, v):
-        e = lambda t, y: y[i] - v
-        e.terminal = True
-        return e
-
-    events = [event(i, v) for i, v in switches]
-    t_eval = np.asarray(t_eval, float)
-    t, y = float(t_eval[0]), np.asarray(y0, float)
-    out = [y]
-    n_events = 0
-    k = 1
-    while k < len(t_eval):
-        sol = solve_ivp(
-            fun, (t, t_eval[-1]), y, method=method, rtol=rtol, atol=atol, events=events or None, dense_output=True
-        )
-        if not sol.success:
-            raise RuntimeError(f"scipy reference failed at t={t}: {sol.message}")
-        t_stop = sol.t[-1]
-        while k < len(t_eval) and t_eval[k] <= t_stop:
-            out.append(sol.sol(t_eval[k]))
-            k += 1
-        if sol.status == 1:  # an event: restart just past the surface
-            n_events += 1
-            t, y = t_stop, sol.y[:, -1]
-            # Step over the surface so the restart does not re-detect it at t.
-            dt = 1e-13 * max(1.0, abs(t))
-            y = y + dt * np.asarray(fun(t, y))
-            t = t + dt
-        else:
-            break
-    return np.stack(out), n_events
+        raise ValueError(f"`{where}(v0=...)` got shape {v0.shape}; expected {y0.shape}.")
+    return _lyapunov(system, jnp.asarray(omega, float), y0, v0, n_periods, kernel_options(options))

@@ -20,7 +20,7 @@ import numpy as np
 
 from .._solvers.analysis import APERIODIC
 from .._solvers.continuation import continuation
-from .._solvers.integrate import steady_state
+from .._solvers.integrate import IntegrationOptions, resolve_options, steady_state
 from .._system import AbstractSystem
 from .subharmonics import branch_from_state, period_doubling_points, switch_at_period_doubling, unstable_ranges
 from .sweeps import sequential_sweep
@@ -72,6 +72,7 @@ def existence_point(
     *,
     harmonics: int = 16,
     ni_omegas=None,
+    ni_options: IntegrationOptions | None = None,
     ni_kw: dict | None = None,
     continuation_kw: dict | None = None,
     period3: bool = True,
@@ -79,7 +80,10 @@ def existence_point(
     """Sub-harmonic and chaos ranges of one system, with the branches and the NI check.
 
     `ni_omegas`: the coarse sweep-up grid of the NI check (none: no check, no period-3
-    branches); `period3`: start period-3 branches from its period-3 states.
+    branches); `ni_options`: its [`hypoidjax.IntegrationOptions`][] (default 150 transient
+    and 24 recorded periods, 64 samples each, Dopri8 at ``rtol = atol = 1e-9``), with
+    `ni_kw` overriding single fields; `period3`: start period-3 branches from its period-3
+    states (re-integrated over 6 periods at 128 samples from the sweep's end state).
     """
     ckw = dict(step=0.02, max_points=1500) | (continuation_kw or {})
     p1 = continuation(system, omega_min, omega_max, harmonics=harmonics, **ckw)
@@ -89,15 +93,17 @@ def existence_point(
     out = dict(period1=p1, period2=p2, period3=[], subharmonic_ranges=sub)
     ni = None
     if ni_omegas is not None:
-        kw = dict(n_transient=150, n_record=24, samples_per_period=64, rtol=1e-9, atol=1e-9) | (ni_kw or {})
-        ni = sequential_sweep(system, np.asarray(ni_omegas, float), **kw)
+        defaults = dict(n_transient=150, n_record=24, samples_per_period=64, rtol=1e-9, atol=1e-9)
+        opts = resolve_options("existence_point", ni_options, dict(ni_kw or {}), **defaults)
+        ni = sequential_sweep(system, np.asarray(ni_omegas, float), opts)
+        record = opts.replace(n_transient=10, n_record=6, samples_per_period=128)
         per = np.asarray(ni.period)
         for i in np.nonzero(per == 3)[0] if period3 else []:
             w = float(ni.omega[i])
             if _covered(w, out["period3"]):
                 continue
-            ss = steady_state(system, w, ni.y_final[i], n_transient=10, n_record=6, samples_per_period=128)
-            b = branch_from_state(system, w, ss.y, 128, 3, omega_min, omega_max, harmonics=3 * harmonics, **ckw)
+            ss = steady_state(system, w, ni.y_final[i], record)
+            b = branch_from_state(system, w, ss, None, 3, omega_min, omega_max, harmonics=3 * harmonics, **ckw)
             if b is not None and len(b):
                 out["period3"].append(b)
     chaos = merge_ranges([r for b in out["period2"] + out["period3"] for r in b.unstable_ranges()])

@@ -27,10 +27,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._fourier import basis, derivative_matrix, fit_samples, n_coeffs
+from .._fourier import fit_samples, n_coeffs, state_at
 from .._solvers.continuation import BIFURCATION_LABELS, Branch, continuation
 from .._solvers.floquet import monodromy
 from .._solvers.hbm import HarmonicBalance, solve_hbm
+from .._solvers.integrate import SteadyState, tangent_field
 from .._system import AbstractSystem
 from .._validation import check_int, check_positive
 
@@ -224,19 +225,13 @@ class SubharmonicBranch(eqx.Module):
         return (float(np.min(d["omega"])), float(np.max(d["omega"]))) if len(d["omega"]) else (np.nan, np.nan)
 
 
-# ---------------------------------------------------------------------- critical eigenfunction
 @eqx.filter_jit
 def _tangent_record(system, y0, v0, omega, n_samples: int):
     """Variational solution ``p(t)`` (and the orbit) over one excitation period, n samples."""
     period = system.period(omega)
-
-    def f(t, z, args):
-        y, v = z
-        return jax.jvp(lambda yy: system.vector_field(t, yy, omega), (y,), (v,))
-
     ts = jnp.arange(n_samples) * (period / n_samples)
     sol = dfx.diffeqsolve(
-        dfx.ODETerm(f),
+        dfx.ODETerm(tangent_field(system, omega)),
         dfx.Dopri8(),
         t0=0.0,
         t1=period,
@@ -266,14 +261,6 @@ def _shifted_copies(coeffs, nu: int) -> list[np.ndarray]:
     return out
 
 
-def _state0(hb: HarmonicBalance, coeffs, omega):
-    """``[q(0), q'(0)]`` of an HBM solution."""
-    c = jnp.asarray(coeffs)
-    e0 = jnp.asarray(basis(np.zeros(1), hb.n_harmonics))[0]
-    d = jnp.asarray(derivative_matrix(hb.n_harmonics))
-    return jnp.concatenate([e0 @ c, hb.fundamental(omega) * (e0 @ (d @ c))])
-
-
 def doubling_eigenfunction(
     system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_harmonics: int, floquet_steps: int | None = None
 ):
@@ -291,7 +278,7 @@ def doubling_eigenfunction(
     k = int(jnp.argmin(mu.real))
     v = jnp.real(vecs[:, k])
     v = v / jnp.linalg.norm(v)
-    y0 = _state0(hb, coeffs, omega)
+    y0 = state_at(hb, coeffs, omega)
     n_half = 4 * n_harmonics
     ys = np.asarray(_tangent_record(system, y0, v, jnp.asarray(omega, float), n_half))
     q = ys[:, : system.ndof]
@@ -405,7 +392,7 @@ def branch_from_state(
     system: AbstractSystem,
     omega: float,
     y,
-    samples_per_period: int,
+    samples_per_period: int | None,
     nu: int,
     omega_min: float,
     omega_max: float,
@@ -414,8 +401,10 @@ def branch_from_state(
     min_content: float = 0.02,
     **continuation_kw,
 ) -> SubharmonicBranch | None:
-    """Period-ν branch through a recorded steady state (e.g. `steady_state(...).y`) at Ω.
+    """Period-ν branch through a recorded steady state at Ω.
 
+    `y` is a [`hypoidjax.SteadyState`][] (then `samples_per_period` may be ``None``: its own
+    is used) or its dense samples ``SteadyState.y`` with their `samples_per_period`.
     The last ν excitation periods of `y` are fitted with `harmonics` harmonics of ``Ω/ν``,
     polished by a period-ν HBM solve and continued both ways over ``[omega_min, omega_max]``.
     `samples_per_period` must be at least ``2 harmonics / ν + 1`` (the fit needs 2R+1 samples).
@@ -428,6 +417,14 @@ def branch_from_state(
     check_positive(w, "omega", omega)
     if not omega_min <= omega <= omega_max:
         raise ValueError(f"`{w}(omega={omega!r})`: expected a value in [{omega_min}, {omega_max}].")
+    if isinstance(y, SteadyState):
+        if samples_per_period not in (None, y.samples_per_period):
+            raise ValueError(
+                f"`{w}(samples_per_period={samples_per_period!r})`: the SteadyState has {y.samples_per_period}."
+            )
+        y, samples_per_period = y.y, y.samples_per_period
+    elif samples_per_period is None:
+        raise ValueError(f"`{w}(samples_per_period=None)`: expected an integer when `y` is an array of samples.")
     seed = coeffs_from_record(y, samples_per_period, nu, harmonics, system.ndof)
     hb = HarmonicBalance(harmonics, None, nu)
     c = _solve_genuine(system, omega, hb, [seed], min_content if nu > 1 else -1.0)

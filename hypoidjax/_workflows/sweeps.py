@@ -21,7 +21,13 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .._solvers.analysis import IMPACT_NAMES, period_label, poincare_points, summarise
-from .._solvers.integrate import _initial_state, _options, _steady_state, integrator_solver
+from .._solvers.integrate import (
+    IntegrationOptions,
+    initial_state,
+    integrate_steady_state,
+    kernel_options,
+    resolve_options,
+)
 from .._system import AbstractSystem
 from .._validation import check_int, check_positive
 
@@ -91,11 +97,20 @@ def frequency_grid(omega_min: float, omega_max: float, step: float, direction: s
     return grid if direction == "up" else grid[::-1]
 
 
-def _point(system, omega, y0, opts):
-    """Steady state at one Ω → (SweepResult fields for it)."""
-    n_transient, n_record, spp, rtol, atol, max_steps, solver, dof, b = opts
-    ss = _steady_state(system, omega, y0, n_transient, n_record, spp, rtol, atol, max_steps, solver)
-    s = summarise(ss.y, spp, dof=dof, half_backlash=b)
+class _PointSettings(eqx.Module):
+    """What one sweep point needs besides Ω and the start state."""
+
+    options: IntegrationOptions
+    n_transient: Float[Array, ""]
+    dof: int = eqx.field(static=True)
+    half_backlash: Float[Array, ""]
+
+
+def _point(system, omega, y0, settings: _PointSettings) -> SweepResult:
+    """Steady state at one Ω → its SweepResult fields."""
+    spp = settings.options.samples_per_period
+    ss = integrate_steady_state(system, omega, y0, settings.n_transient, settings.options)
+    s = summarise(ss.y, spp, dof=settings.dof, half_backlash=settings.half_backlash)
     return SweepResult(
         omega=ss.omega,
         mean=s.mean,
@@ -104,7 +119,7 @@ def _point(system, omega, y0, opts):
         qmin=s.qmin,
         period=s.period,
         impact=s.impact,
-        poincare=poincare_points(ss.strobe, dof),
+        poincare=poincare_points(ss.strobe, settings.dof),
         y_final=ss.y_final,
         ok=ss.ok,
         num_steps=ss.num_steps,
@@ -112,32 +127,29 @@ def _point(system, omega, y0, opts):
 
 
 @eqx.filter_jit
-def _scan_sweep(system, omegas, y0, opts):
+def _scan_sweep(system, omegas, y0, settings):
     def body(y, omega):
-        r = _point(system, omega, y, opts)
+        r = _point(system, omega, y, settings)
         # Carry the end state; after a failed point restart from the last good state.
         return jnp.where(r.ok, r.y_final, y), r
 
     return jax.lax.scan(body, y0, omegas)
 
 
-def _make_opts(
-    where, system, n_transient, n_record, samples_per_period, rtol, atol, max_steps, solver, dof, half_backlash
-):
-    _options(where, n_transient, n_record, samples_per_period, rtol, atol, max_steps)
+#: Sweep defaults: fewer recorded periods than a single steady state.
+SWEEP_DEFAULTS = dict(n_record=24)
+
+
+def _settings(where, system, options, overrides, dof, half_backlash) -> _PointSettings:
+    options = resolve_options(where, options, overrides, **SWEEP_DEFAULTS)
     check_int(where, "dof", dof, 0)
     if dof >= system.ndof:
         raise ValueError(f"`{where}(dof=...)` got {dof}; expected < ndof = {system.ndof}.")
-    return (
-        jnp.asarray(n_transient, float),
-        n_record,
-        samples_per_period,
-        rtol,
-        atol,
-        max_steps,
-        integrator_solver(solver),
-        dof,
-        float(half_backlash),
+    return _PointSettings(
+        options=kernel_options(options),
+        n_transient=jnp.asarray(options.n_transient, float),
+        dof=dof,
+        half_backlash=jnp.asarray(half_backlash, float),
     )
 
 
@@ -149,44 +161,42 @@ def sequential_sweep(
     system: AbstractSystem,
     omegas,
     y0=None,
+    options: IntegrationOptions | None = None,
     *,
-    n_transient: int = 200,
-    n_record: int = 24,
-    samples_per_period: int = 64,
     dof: int = 0,
     half_backlash: float = 1.0,
-    rtol: float = 1e-10,
-    atol: float = 1e-10,
-    max_steps: int = 1_000_000,
-    solver: str = "dopri8",
     chunk_size: int | None = None,
     callback: Callable[[int, int], None] | None = None,
+    **overrides,
 ) -> SweepResult:
     """Sequential frequency sweep: each Ω starts from the end state of the previous one.
 
     Pass `omegas` ascending for a sweep up, descending for a sweep down (see
     [`hypoidjax.frequency_grid`][]). Each point integrates `n_transient` discarded and
-    `n_record` recorded excitation periods (as [`hypoidjax.steady_state`][], same options);
-    `dof` picks the coordinate summarised and `half_backlash` the contact threshold for the
-    impact class (1 in the dimensionless model).
+    `n_record` recorded excitation periods (as [`hypoidjax.steady_state`][]).
 
-    **Progress:** with `chunk_size`, the sweep runs as ``ceil(n/chunk_size)`` calls of one
-    compiled scan of `chunk_size` points (the last chunk padded by repeating its last Ω, the
-    padding dropped), and `callback(done, total)` is called after each.
+    **Arguments:**
+
+    - `system`, `omegas` (1-D), `y0` (start state of the first Ω; default as `steady_state`).
+    - `options`: an [`hypoidjax.IntegrationOptions`][]; default ``IntegrationOptions(n_record=24)``.
+      Keywords named like its fields (``n_transient=150``, ``solver="rk8-switch"``) override it.
+    - `dof`: the coordinate summarised; `half_backlash`: the contact threshold of the impact
+      class (1 in the dimensionless model).
+    - `chunk_size`: the sweep runs as ``ceil(n/chunk_size)`` calls of one compiled scan of
+      `chunk_size` points (the last chunk padded by repeating its last Ω, the padding
+      dropped), and `callback(done, total)` is called after each.
 
     **Returns:** a [`hypoidjax.SweepResult`][] with leading axis Ω in the order given.
     """
     where = "sequential_sweep"
-    opts = _make_opts(
-        where, system, n_transient, n_record, samples_per_period, rtol, atol, max_steps, solver, dof, half_backlash
-    )
+    settings = _settings(where, system, options, overrides, dof, half_backlash)
     omegas = jnp.asarray(omegas, float)
     if omegas.ndim != 1 or omegas.shape[0] < 1:
         raise ValueError(f"`{where}(omegas=...)` got shape {omegas.shape}; expected a non-empty 1-D array.")
-    y = _initial_state(system, y0)
+    y = initial_state(system, y0, where)
     n = omegas.shape[0]
     if chunk_size is None:
-        _, res = _scan_sweep(system, omegas, y, opts)
+        _, res = _scan_sweep(system, omegas, y, settings)
         if callback is not None:
             callback(n, n)
         return res
@@ -195,7 +205,7 @@ def sequential_sweep(
     padded = jnp.concatenate([omegas, jnp.full(n_chunks * chunk_size - n, omegas[-1])])
     parts = []
     for c in range(n_chunks):
-        y, part = _scan_sweep(system, padded[c * chunk_size : (c + 1) * chunk_size], y, opts)
+        y, part = _scan_sweep(system, padded[c * chunk_size : (c + 1) * chunk_size], y, settings)
         parts.append(part)
         if callback is not None:
             callback(min((c + 1) * chunk_size, n), n)
@@ -206,17 +216,12 @@ def bifurcation_diagram(
     system: AbstractSystem,
     omegas,
     y0s,
+    options: IntegrationOptions | None = None,
     *,
-    n_transient: int = 200,
-    n_record: int = 24,
-    samples_per_period: int = 64,
     dof: int = 0,
     half_backlash: float = 1.0,
-    rtol: float = 1e-10,
-    atol: float = 1e-10,
-    max_steps: int = 1_000_000,
-    solver: str = "dopri8",
     devices=None,
+    **overrides,
 ) -> SweepResult:
     """Bifurcation diagram: every Ω from every initial state, all at once (`jax.vmap`).
 
@@ -228,13 +233,14 @@ def bifurcation_diagram(
       Ω is padded to a multiple of the device count and the padding dropped. Default: no
       sharding.
 
+    For many points, ``solver="rk8-switch"`` (fixed steps split at the switches) is much
+    faster than the adaptive default; see [`hypoidjax.IntegrationOptions`][].
+
     **Returns:** a [`hypoidjax.SweepResult`][] with leading axes ``(n_omega, n_ic)``; plot
     `poincare[..., 0]` against `omega` for the diagram.
     """
     where = "bifurcation_diagram"
-    opts = _make_opts(
-        where, system, n_transient, n_record, samples_per_period, rtol, atol, max_steps, solver, dof, half_backlash
-    )
+    settings = _settings(where, system, options, overrides, dof, half_backlash)
     omegas = jnp.asarray(omegas, float)
     y0s = jnp.asarray(y0s, float)
     n, state = omegas.shape[0], 2 * system.ndof
@@ -252,13 +258,13 @@ def bifurcation_diagram(
         mesh = Mesh(np.asarray(devices), ("omega",))
         omegas = jax.device_put(omegas, NamedSharding(mesh, PartitionSpec("omega")))
         y0s = jax.device_put(y0s, NamedSharding(mesh, PartitionSpec("omega", None, None)))
-    res = _batched(system, omegas, y0s, opts)
+    res = _batched(system, omegas, y0s, settings)
     return jax.tree.map(lambda a: a[:n], res)
 
 
 @eqx.filter_jit
-def _batched(system, omegas, y0s, opts):
-    per_ic = jax.vmap(lambda om, y0: _point(system, om, y0, opts), in_axes=(None, 0))
+def _batched(system, omegas, y0s, settings):
+    per_ic = jax.vmap(lambda om, y0: _point(system, om, y0, settings), in_axes=(None, 0))
     return jax.vmap(per_ic, in_axes=(0, 0))(omegas, y0s)
 
 
