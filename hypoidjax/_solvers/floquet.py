@@ -172,6 +172,28 @@ def sorted_multipliers(mono) -> Complex[Array, " m"]:
     return mu[jnp.argsort(-jnp.abs(mu))]
 
 
+def system_multipliers(system: AbstractSystem, mono) -> Complex[Array, " m"]:
+    """Floquet multipliers without the 2k neutral ones of the rigid modes, largest modulus first.
+
+    With Φ = `system.rigid_modes()` ``(ndof, k)``, ``U = span{[Φ; 0], [0; Φ]}`` (rigid
+    displacement and velocity) and ``Q`` an orthonormal basis of ``U⊥``, the returned
+    multipliers are the eigenvalues of ``Qᵀ mono Q``, shape ``(2 ndof - 2k,)``. They are exact
+    when ``U`` is invariant under the monodromy (forces independent of the rigid coordinates
+    and velocities, or damping along them proportional to the mass): ``mono`` is then block
+    triangular in ``[U, Q]`` and the eigenvalues of the ``U`` block are the 2k neutral
+    multipliers (1 for an undamped free rotation). For k = 0 this is `sorted_multipliers`.
+    """
+    phi = jnp.asarray(system.rigid_modes(), float)
+    n, k = phi.shape
+    if k == 0:
+        return sorted_multipliers(mono)
+    z = jnp.zeros_like(phi)
+    u = jnp.concatenate([jnp.concatenate([phi, z], axis=1), jnp.concatenate([z, phi], axis=1)], axis=0)
+    qfull, _ = jnp.linalg.qr(u, mode="complete")
+    q = qfull[:, 2 * k :]
+    return sorted_multipliers(q.T @ mono @ q)
+
+
 @eqx.filter_jit
 def _period_map(system: AbstractSystem, ys, omega, period, rtol):
     import diffrax as dfx
@@ -217,7 +239,11 @@ def flow_monodromy(system: AbstractSystem, y0, omega, *, period=None, eps: float
 
 
 class FloquetSolution(eqx.Module):
-    """Monodromy matrix, Floquet multipliers (largest modulus first) and the stability flag."""
+    """Monodromy matrix, Floquet multipliers (largest modulus first) and the stability flag.
+
+    The multipliers leave out the neutral ones of the system's rigid modes
+    ([`hypoidjax._solvers.floquet.system_multipliers`][]): shape ``(2 ndof - 2k,)``.
+    """
 
     monodromy: Float[Array, "m m"]
     multipliers: Complex[Array, " m"]
@@ -239,12 +265,13 @@ def floquet(
     **Arguments:**
 
     - `system`, `hb`: the system and the discretisation the solution was computed with.
-    - `coeffs`: ``(2R+1, ndof)`` coefficients; `omega`: Ω.
+    - `coeffs`: ``(2R+1, ndof)`` coefficients of every DOF (`hb.full_coeffs` for a condensed
+      discretisation); `omega`: Ω.
     - `n_steps`: propagator steps per period (default: `default_floquet_steps(hb)`).
     - `tol`: stable if every multiplier has modulus ``<= 1 + tol``.
     """
     mono = monodromy(
         system, hb, jnp.asarray(coeffs, float), jnp.asarray(omega, float), n_steps or default_floquet_steps(hb)
     )
-    mu = sorted_multipliers(mono)
+    mu = system_multipliers(system, mono)
     return FloquetSolution(mono, mu, jnp.abs(mu[0]) <= 1 + tol)

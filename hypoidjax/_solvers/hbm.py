@@ -94,11 +94,38 @@ class HarmonicBalance(eqx.Module):
         a = w**2 * (e @ (d @ (d @ coeffs)))
         return t, q, v, a
 
-    def residual(self, system: AbstractSystem, coeffs, omega):
-        """Harmonic-balance residual ``P (M q'' - F)`` of shape ``(2R+1, ndof)`` (eq 3.46)."""
+    def _raw_residual(self, system: AbstractSystem, coeffs, omega):
         t, q, v, a = self.states(coeffs, omega)
         f = jax.vmap(system.force, in_axes=(0, 0, 0, None))(t, q, v, omega)
         return self.analysis() @ (a @ system.mass_matrix().T - f)
+
+    def residual(self, system: AbstractSystem, coeffs, omega):
+        """Harmonic-balance residual ``P (M q'' - F)`` of shape ``(2R+1, ndof)`` (eq 3.46).
+
+        With rigid modes Φ (`system.rigid_modes()`, k > 0) the mean row's projection on Φ,
+        which does not depend on the coefficients, is replaced by the gauge ``s Φᵀ X_0``
+        (zero mean along each rigid mode, ``s`` = `gauge_scale`), so that the Jacobian is
+        regular; the removed part is [`HarmonicBalance.rigid_load`][]. Unchanged for k = 0.
+        """
+        r = self._raw_residual(system, coeffs, omega)
+        phi = rigid_basis(system)
+        if phi.shape[1] == 0:
+            return r
+        r0 = r[0] - phi @ (phi.T @ r[0]) + self.gauge_scale(system, omega) * (phi @ (phi.T @ coeffs[0]))
+        return r.at[0].set(r0)
+
+    def gauge_scale(self, system: AbstractSystem, omega):
+        """Stiffness-like weight of the rigid-mode gauge rows: ``mean(diag M) w²``."""
+        return jnp.mean(jnp.diag(system.mass_matrix())) * self.fundamental(omega) ** 2
+
+    def rigid_load(self, system: AbstractSystem, coeffs, omega):
+        """Mean generalised force along each (orthonormalised) rigid mode, ``Φᵀ F̄`` ``(k,)``.
+
+        The gauge removes these k equations from the residual; a periodic solution needs
+        them to vanish (the mean torques balance), and `solve_hbm` checks it.
+        """
+        phi = rigid_basis(system)
+        return -(phi.T @ self._raw_residual(system, coeffs, omega)[0])
 
     def jacobian(self, system: AbstractSystem, coeffs, omega):
         """Jacobian of the flattened residual: ``(∂R/∂X, ∂R/∂Ω)``, shapes ``(N, N)`` and ``(N,)``."""
@@ -126,6 +153,12 @@ class HarmonicBalance(eqx.Module):
             - jnp.einsum("rt,tij,ts->risj", p, fq, e)
             - jnp.einsum("rt,tij,ts->risj", p, fv, e1)
         )
+        phi = rigid_basis(system)
+        if phi.shape[1] > 0:
+            pp = phi @ phi.T
+            j0 = jnp.einsum("ik,ksj->isj", jnp.eye(pp.shape[0]) - pp, jx[0])
+            j0 = j0.at[:, 0, :].add(self.gauge_scale(system, omega) * pp)
+            jx = jx.at[0].set(j0)
         n = coeffs.size
         r, jw = jax.jvp(lambda om: self.residual(system, coeffs, om), (omega,), (jnp.ones_like(omega),))
         return r.ravel(), jx.reshape(n, n), jw.ravel()
@@ -149,6 +182,18 @@ class HarmonicBalance(eqx.Module):
         return coeffs
 
 
+def rigid_basis(system: AbstractSystem) -> Float[Array, "ndof k"]:
+    """Orthonormal basis of the span of `system.rigid_modes()` (``(ndof, 0)`` when none)."""
+    phi = jnp.asarray(system.rigid_modes(), float)
+    if phi.ndim != 2 or phi.shape[0] != system.ndof:
+        raise ValueError(
+            f"`{type(system).__name__}.rigid_modes()` has shape {phi.shape}; expected ({system.ndof}, k)."
+        )
+    if phi.shape[1] == 0:
+        return phi
+    return jnp.linalg.qr(phi)[0]
+
+
 def default_samples(n_harmonics: int) -> int:
     """Default AFT samples for R harmonics: 16 R rounded up to a power of two (≥ 64)."""
     return int(max(64, 2 ** int(np.ceil(np.log2(16 * n_harmonics)))))
@@ -168,9 +213,12 @@ def signal_statistics(hb: HarmonicBalance, coeffs, dof: int = 0, n_fine: int | N
 class HBMSolution(eqx.Module):
     """A harmonic-balance solution at one frequency.
 
-    - `coeffs`: ``(2R+1, ndof)`` harmonic coefficients. `omega`: excitation frequency Ω.
-    - `residual_norm`: max-norm of the residual at `coeffs`. `iterations`: Newton steps.
+    - `coeffs`: ``(2R+1, ndof)`` harmonic coefficients of every DOF. `omega`: Ω.
+    - `residual_norm`: max-norm of the residual at the solution. `iterations`: Newton steps.
     - `result`: [`hypoidjax.RESULTS`][]; `converged` is ``result == successful``.
+    - `unknowns`: the discretisation's Newton unknowns (`hb.unknown_shape(system)`; equal to
+      `coeffs` for [`hypoidjax.HarmonicBalance`][], the condensed coordinates' harmonics for
+      [`hypoidjax.CondensedHarmonicBalance`][]).
     """
 
     coeffs: Float[Array, "ncoeff ndof"]
@@ -178,17 +226,34 @@ class HBMSolution(eqx.Module):
     residual_norm: Float[Array, ""]
     iterations: Int[Array, ""]
     result: RESULTS
+    unknowns: Float[Array, "ncoeff m"]
 
     @property
     def converged(self):
         return self.result == RESULTS.successful
 
 
+def _start_unknowns(system: AbstractSystem, hb, coeffs0, omega):
+    """Start unknowns from `coeffs0`: the unknowns themselves or every DOF's coefficients."""
+    if coeffs0 is None:
+        return hb.initial_coeffs(system)
+    c = jnp.asarray(coeffs0, float)
+    shape = tuple(hb.unknown_shape(system))
+    if c.shape == shape:
+        return c
+    if c.shape == (hb.ncoeff, system.ndof):
+        return hb.reduce_coeffs(system, c, omega)
+    raise ValueError(
+        f"`solve_hbm(coeffs0=...)` has shape {c.shape}; expected the unknowns {shape} or every DOF's "
+        f"coefficients {(hb.ncoeff, system.ndof)}."
+    )
+
+
 @eqx.filter_jit
 def solve_hbm(
     system: AbstractSystem,
     omega,
-    hb: HarmonicBalance,
+    hb,
     coeffs0=None,
     *,
     rtol: float = 1e-10,
@@ -199,14 +264,19 @@ def solve_hbm(
 ) -> HBMSolution:
     """Solve the harmonic-balance equations at fixed Ω by Newton (optimistix).
 
+    **Arguments:** `hb` any discretisation ([`hypoidjax.HarmonicBalance`][] or
+    [`hypoidjax.CondensedHarmonicBalance`][]); `coeffs0` the start, either the unknowns or
+    every DOF's coefficients ``(2R+1, ndof)`` (default `hb.initial_coeffs`).
+
     If plain Newton fails (near grazing contact the residual is only piecewise smooth) and
     `damped_fallback` is set, a Levenberg-Marquardt solve from the same start is tried,
     which damps the steps.
     A point is reported converged only if the final residual max-norm is below
-    ``100 atol`` and finite.
+    ``100 atol`` and finite, and, for a system with rigid modes, the mean load along them
+    (`hb.rigid_load`, the equations the gauge replaces) is below ``100 atol`` too.
     """
     omega = jnp.asarray(omega, float)
-    x0 = hb.initial_coeffs(system) if coeffs0 is None else jnp.asarray(coeffs0, float)
+    x0 = _start_unknowns(system, hb, coeffs0, omega)
     fn = lambda x, w: hb.residual(system, x, w)
     newton = optx.root_find(fn, optx.Newton(rtol=rtol, atol=atol), x0, omega, max_steps=max_steps, throw=False)
 
@@ -228,8 +298,10 @@ def solve_hbm(
         value, steps = newton.value, newton.stats["num_steps"]
     rnorm = jnp.max(jnp.abs(fn(value, omega)))
     good = jnp.isfinite(rnorm) & (rnorm < 100 * atol)
+    if rigid_basis(system).shape[1] > 0 and hasattr(hb, "rigid_load"):
+        good = good & (jnp.max(jnp.abs(hb.rigid_load(system, value, omega))) < 100 * atol)
     result = RESULTS.where(good, RESULTS.successful, RESULTS.nonlinear_divergence)
-    sol = HBMSolution(value, omega, rnorm, steps, result)
+    sol = HBMSolution(hb.full_coeffs(system, value, omega), omega, rnorm, steps, result, value)
     if throw:
         sol = result.error_if(sol, result != RESULTS.successful)
     return sol

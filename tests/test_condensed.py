@@ -1,0 +1,411 @@
+"""Condensed harmonic balance against the full residual, closed forms and finite differences;
+rigid-mode gauge of the full residual; Floquet multipliers without the rigid modes."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import hypoidjax as hj
+from hypoidjax._solvers.condensed import CondensedHarmonicBalance
+from hypoidjax._solvers.floquet import floquet, monodromy, sorted_multipliers, system_multipliers
+from hypoidjax._solvers.hbm import HarmonicBalance, solve_hbm
+from hypoidjax._system import AbstractSystem, LinearStructure
+from hypoidjax._systems.torsional import backlash
+
+from helpers import finite_difference_jacobian
+
+
+def _arr(x):
+    return jnp.asarray(x, float)
+
+
+class GroundedChain(AbstractSystem):
+    """Three masses on springs with a backlash spring between masses 1 and 2 acting through a
+    time-varying direction ``h(t) = h0 + cos(Ω t) hc``; mean load and harmonic excitation.
+
+    `force` is written from the physics directly; `structure` moves the mean spring
+    ``k0 h0 h0ᵀ`` and the mesh damping into ``K`` and ``C``.
+    """
+
+    m: jax.Array = eqx.field(converter=_arr)
+    k: jax.Array = eqx.field(converter=_arr)  # structural (3, 3)
+    c: jax.Array = eqx.field(converter=_arr)
+    k0: jax.Array = eqx.field(converter=_arr)
+    eps: jax.Array = eqx.field(converter=_arr)  # stiffness variation
+    cm: jax.Array = eqx.field(converter=_arr)
+    b: jax.Array = eqx.field(converter=_arr)
+    f0: jax.Array = eqx.field(converter=_arr)
+    f1: jax.Array = eqx.field(converter=_arr)
+    h0: jax.Array = eqx.field(converter=_arr)
+    hc: jax.Array = eqx.field(converter=_arr)
+
+    @property
+    def ndof(self):
+        return 3
+
+    def mass_matrix(self):
+        return jnp.diag(self.m)
+
+    def _h(self, t, omega):
+        return self.h0 + jnp.cos(omega * t) * self.hc
+
+    def _mesh(self, t, d, dd, omega):
+        return self.k0 * (1 + self.eps * jnp.sin(omega * t)) * backlash(d, self.b) + self.cm * dd
+
+    def external_force(self, t, omega):
+        return self.f0 + self.f1 * jnp.cos(omega * t)
+
+    def force(self, t, q, v, omega):
+        h = self._h(t, omega)
+        hd = -omega * jnp.sin(omega * t) * self.hc
+        d, dd = h @ q, h @ v + hd @ q
+        return self.external_force(t, omega) - self.k @ q - self.c @ v - h * self._mesh(t, d, dd, omega)
+
+    def structure(self):
+        kk = self.k + self.k0 * jnp.outer(self.h0, self.h0)
+        cc = self.c + self.cm * jnp.outer(self.h0, self.h0)
+        return LinearStructure(self.mass_matrix(), cc, kk, jnp.stack([self.h0, self.hc], 1), jnp.zeros((3, 0)))
+
+    def reduced_force(self, t, z, zdot, omega):
+        cs, sn = jnp.cos(omega * t), jnp.sin(omega * t)
+        d = z[0] + cs * z[1]
+        dd = zdot[0] + cs * zdot[1] - omega * sn * z[1]
+        f = self._mesh(t, d, dd, omega)
+        return -jnp.stack([f, cs * f]) + jnp.stack([self.k0 * z[0] + self.cm * zdot[0], 0.0])
+
+    def reference_state(self):
+        kk = self.structure().K
+        return jnp.linalg.solve(kk, self.f0)
+
+    def switch_functions(self, q):
+        d = self.h0 @ q
+        return jnp.stack([d - self.b, d + self.b])
+
+
+def chain(eps=0.1, b=0.05, f1=0.3):
+    k = np.array([[2.0, -0.5, 0.0], [-0.5, 1.5, -0.3], [0.0, -0.3, 1.0]])
+    m = np.array([1.0, 1.5, 0.8])
+    return GroundedChain(
+        m=m,
+        k=k,
+        c=0.02 * np.diag(m) + 0.01 * k,
+        k0=3.0,
+        eps=eps,
+        cm=0.03,
+        b=b,
+        f0=[0.0, 0.3, 0.1],
+        f1=[f1, 0.0, 0.1],
+        h0=[1.0, -1.0, 0.0],
+        hc=[0.05, 0.0, 0.02],
+    )
+
+
+class FreeDriveline(AbstractSystem):
+    """Engine - shaft - pinion (on a bearing, translation y) - backlash mesh - gear - shaft - load.
+
+    DOFs ``[θE, θp, y, θg, θL]``; mesh deflection ``δ = rp θp + y - rg θg``; free rotation
+    ``φ ∝ [1/rp, 1/rp, 0, 1/rg, 1/rg]``. Drive torque on the engine, the balancing load torque
+    on the load.
+    """
+
+    inertia: jax.Array = eqx.field(converter=_arr)  # (5,) IE, Ip, mp, Ig, IL
+    ke: jax.Array = eqx.field(converter=_arr)
+    kl: jax.Array = eqx.field(converter=_arr)
+    ky: jax.Array = eqx.field(converter=_arr)
+    rp: jax.Array = eqx.field(converter=_arr)
+    rg: jax.Array = eqx.field(converter=_arr)
+    km: jax.Array = eqx.field(converter=_arr)
+    eps: jax.Array = eqx.field(converter=_arr)
+    cm: jax.Array = eqx.field(converter=_arr)
+    b: jax.Array = eqx.field(converter=_arr)
+    te: jax.Array = eqx.field(converter=_arr)  # transmission error amplitude
+    torque: jax.Array = eqx.field(converter=_arr)
+    zeta: jax.Array = eqx.field(converter=_arr)
+
+    @property
+    def ndof(self):
+        return 5
+
+    def mass_matrix(self):
+        return jnp.diag(self.inertia)
+
+    def _h(self):
+        return jnp.stack([0.0, self.rp, 1.0, -self.rg, 0.0])
+
+    def _k_struct(self):
+        k = jnp.zeros((5, 5))
+        k = k.at[jnp.ix_(jnp.array([0, 1]), jnp.array([0, 1]))].add(self.ke * jnp.array([[1.0, -1.0], [-1.0, 1.0]]))
+        k = k.at[jnp.ix_(jnp.array([3, 4]), jnp.array([3, 4]))].add(self.kl * jnp.array([[1.0, -1.0], [-1.0, 1.0]]))
+        return k.at[2, 2].add(self.ky)
+
+    def _c_struct(self):
+        return self.zeta * self._k_struct()
+
+    def _mesh(self, t, d, dd, omega):
+        e = self.te * jnp.sin(omega * t)
+        return self.km * (1 + self.eps * jnp.cos(omega * t)) * backlash(d - e, self.b) + self.cm * dd
+
+    def external_force(self, t, omega):
+        return jnp.stack([self.torque, 0.0, 0.0, 0.0, -self.torque * self.rg / self.rp])
+
+    def force(self, t, q, v, omega):
+        h = self._h()
+        return (
+            self.external_force(t, omega)
+            - self._k_struct() @ q
+            - self._c_struct() @ v
+            - h * self._mesh(t, h @ q, h @ v, omega)
+        )
+
+    def rigid_modes(self):
+        return jnp.stack([1 / self.rp, 1 / self.rp, 0.0, 1 / self.rg, 1 / self.rg])[:, None]
+
+    def structure(self):
+        h = self._h()
+        kk = self._k_struct() + self.km * jnp.outer(h, h)
+        cc = self._c_struct() + self.cm * jnp.outer(h, h)
+        return LinearStructure(self.mass_matrix(), cc, kk, h[:, None], self.rigid_modes())
+
+    def reduced_force(self, t, z, zdot, omega):
+        return -(self._mesh(t, z[0], zdot[0], omega) - self.km * z[0] - self.cm * zdot[0])[None]
+
+    def reference_state(self):
+        s = self.structure()
+        phi = s.rigid_modes
+        a = jnp.block([[s.K, phi], [phi.T, jnp.zeros((1, 1))]])
+        return jnp.linalg.solve(a, jnp.concatenate([self.external_force(0.0, 1.0), jnp.zeros(1)]))[:5]
+
+    def switch_functions(self, q):
+        d = self._h() @ q
+        return jnp.stack([d - self.b, d + self.b])
+
+
+def driveline(torque=0.05, te=0.02, eps=0.1, b=0.05, unbalance=1.0):
+    return FreeDriveline(
+        inertia=[2.0, 0.3, 1.0, 0.8, 3.0],
+        ke=1.0,
+        kl=1.2,
+        ky=4.0,
+        rp=0.5,
+        rg=1.2,
+        km=2.0,
+        eps=eps,
+        cm=0.04,
+        b=b,
+        te=te,
+        torque=torque,
+        zeta=0.01,
+    )
+
+
+class Reduced(AbstractSystem):
+    """A system written on the M-orthogonal complement ``q = T p`` of the rigid modes."""
+
+    base: AbstractSystem
+    t_map: jax.Array
+
+    @property
+    def ndof(self):
+        return self.t_map.shape[1]
+
+    def mass_matrix(self):
+        return self.t_map.T @ self.base.mass_matrix() @ self.t_map
+
+    def force(self, t, p, pv, omega):
+        return self.t_map.T @ self.base.force(t, self.t_map @ p, self.t_map @ pv, omega)
+
+    def switch_functions(self, p):
+        return self.base.switch_functions(self.t_map @ p)
+
+
+def m_orthogonal_complement(system):
+    m = np.asarray(system.mass_matrix())
+    phi = np.asarray(system.rigid_modes())
+    # null space of phiᵀ M
+    _, _, vt = np.linalg.svd(phi.T @ m)
+    return jnp.asarray(vt[phi.shape[1] :].T)
+
+
+R = 6
+
+
+@pytest.fixture(scope="module")
+def hbs():
+    return HarmonicBalance(R), CondensedHarmonicBalance(R)
+
+
+@pytest.mark.parametrize("make, omega", [(chain, 0.9), (chain, 1.6), (driveline, 1.3), (driveline, 2.2)])
+def test_condensed_equals_full_solution(hbs, make, omega):
+    full, cond = hbs
+    system = make()
+    sc = solve_hbm(system, omega, cond, atol=1e-12, rtol=1e-12)
+    assert bool(sc.converged)
+    sf = solve_hbm(system, omega, full, sc.coeffs, atol=1e-12, rtol=1e-12)
+    assert bool(sf.converged)
+    scale = np.max(np.abs(sf.coeffs))
+    np.testing.assert_allclose(sc.coeffs, sf.coeffs, atol=1e-9 * scale, rtol=0)
+    # the solution is a genuinely nonlinear one: contact is lost somewhere in the period
+    aft = full
+    _, q, _, _ = aft.states(sf.coeffs, omega)
+    d = q @ np.asarray(system.structure().basis[:, 0])
+    assert np.min(np.abs(d)) < float(system.b) or np.max(np.abs(d)) > float(system.b)
+    # the full residual of the condensed solution vanishes
+    assert float(jnp.max(jnp.abs(full.residual(system, sc.coeffs, omega)))) < 1e-9
+    np.testing.assert_allclose(cond.reduce_coeffs(system, sc.coeffs, omega), sc.unknowns, atol=1e-12)
+
+
+def test_condensed_linear_receptance_closed_form(hbs):
+    """No contact loss (tiny backlash, no variation): HBM equals (K - Ω²M + iΩC)⁻¹ f."""
+    _, cond = hbs
+    system = chain(eps=0.0, b=1e-9, f1=0.2)
+    omega = 1.1
+    s = system.structure()
+    hc = np.asarray(s.K - omega**2 * s.M + 1j * omega * s.C)
+    f = np.asarray(system.f1)
+    system0 = eqx.tree_at(lambda x: x.hc, system, jnp.zeros(3))  # constant direction
+    sol0 = solve_hbm(system0, omega, cond, atol=1e-13, rtol=1e-13)
+    assert bool(sol0.converged)
+    # the contact never opens, so the dead zone only shifts the mean by b along h0
+    _, q, _, _ = cond.aft.states(sol0.coeffs, omega)
+    assert np.min(np.abs(q @ np.asarray(system.h0))) > 10 * float(system.b)
+    x = np.linalg.solve(hc, f)
+    np.testing.assert_allclose(sol0.coeffs[1], x.real, atol=1e-8)
+    np.testing.assert_allclose(sol0.coeffs[2], -x.imag, atol=1e-8)
+    np.testing.assert_allclose(sol0.coeffs[3:], 0.0, atol=1e-8)
+    d0 = np.linalg.solve(np.asarray(s.K), np.asarray(system.f0))
+    np.testing.assert_allclose(sol0.coeffs[0], d0, atol=1e-6)
+
+
+@pytest.mark.parametrize("make, omega", [(chain, 1.3), (driveline, 1.7)])
+def test_condensed_jacobian_matches_finite_differences(hbs, make, omega):
+    full, cond = hbs
+    system = make()
+    x = solve_hbm(system, omega, cond).unknowns
+    x = x + 0.01 * jnp.sin(jnp.arange(x.size).reshape(x.shape))
+    r, jx, jw = cond.linearise(system, x, omega)
+    np.testing.assert_allclose(r, cond.residual(system, x, omega).ravel(), atol=1e-14)
+    fd = finite_difference_jacobian(lambda y: cond.residual(system, y, omega), x, eps=1e-6)
+    np.testing.assert_allclose(jx, fd, atol=1e-6 * np.max(np.abs(fd)))
+    fdw = finite_difference_jacobian(lambda w: cond.residual(system, x, w[0]), np.array([omega]), eps=1e-6)
+    np.testing.assert_allclose(jw, fdw[:, 0], atol=1e-6 * np.max(np.abs(fdw)))
+    auto = jax.jacfwd(lambda y: cond.residual(system, y, omega).ravel())(x).reshape(jx.shape)
+    np.testing.assert_allclose(jx, auto, atol=1e-12 * np.max(np.abs(auto)))
+
+
+def test_structure_reproduces_force(hbs):
+    """The seam's promise F = f_e - C v - K q + B g(Bᵀq, Bᵀv) for the test systems."""
+    key = jax.random.PRNGKey(0)
+    for system in (chain(), driveline()):
+        s = system.structure()
+        n = system.ndof
+        for t in (0.0, 0.7, 2.1):
+            q, v = 0.1 * jax.random.normal(key, (2, n))
+            key = jax.random.split(key)[0]
+            lhs = system.force(t, q, v, 1.3)
+            rhs = (
+                system.external_force(t, 1.3)
+                - s.C @ v
+                - s.K @ q
+                + s.basis @ system.reduced_force(t, s.basis.T @ q, s.basis.T @ v, 1.3)
+            )
+            np.testing.assert_allclose(lhs, rhs, atol=1e-13)
+
+
+def test_rigid_mode_gauge(hbs):
+    """Full HBM with a free rotation: regular Jacobian, zero mean along φ, balanced load, and
+    the solution shifted along φ solves the ungauged equations too."""
+    full, cond = hbs
+    system = driveline()
+    omega = 1.5
+    sol = solve_hbm(system, omega, full)
+    assert bool(sol.converged)
+    phi = np.asarray(system.rigid_modes())[:, 0]
+    assert abs(float(phi @ sol.coeffs[0])) < 1e-10
+    _, jx, _ = full.linearise(system, sol.coeffs, omega)
+    assert np.linalg.cond(np.asarray(jx)) < 1e8
+    shifted = sol.coeffs.at[0].add(0.37 * phi)
+    raw = full._raw_residual(system, shifted, omega)
+    assert float(jnp.max(jnp.abs(raw))) < 1e-9
+    assert float(jnp.max(jnp.abs(full.rigid_load(system, sol.coeffs, omega)))) < 1e-10
+    # condensed: the same gauge, the same rigid-mode load
+    xc = cond.reduce_coeffs(system, sol.coeffs, omega)
+    np.testing.assert_allclose(cond.full_coeffs(system, xc, omega), sol.coeffs, atol=1e-9)
+    assert float(jnp.max(jnp.abs(cond.rigid_load(system, xc, omega)))) < 1e-10
+    # unbalanced torques: the gauged Newton converges but the solver refuses the point
+    bad = BadLoad(system)
+    for hb in (full, cond):
+        s = solve_hbm(bad, omega, hb)
+        assert not bool(s.converged)
+        assert float(jnp.max(jnp.abs(hb.rigid_load(bad, s.unknowns, omega)))) > 1e-3
+
+
+class BadLoad(AbstractSystem):
+    """The driveline with an extra constant engine torque: no periodic solution exists."""
+
+    base: FreeDriveline
+
+    @property
+    def ndof(self):
+        return 5
+
+    def mass_matrix(self):
+        return self.base.mass_matrix()
+
+    def external_force(self, t, omega):
+        return self.base.external_force(t, omega).at[0].add(0.01)
+
+    def force(self, t, q, v, omega):
+        return self.base.force(t, q, v, omega).at[0].add(0.01)
+
+    def rigid_modes(self):
+        return self.base.rigid_modes()
+
+    def structure(self):
+        return self.base.structure()
+
+    def reduced_force(self, t, z, zdot, omega):
+        return self.base.reduced_force(t, z, zdot, omega)
+
+    def reference_state(self):
+        return self.base.reference_state()
+
+
+def test_system_multipliers_match_the_system_without_the_rigid_mode(hbs):
+    full, _ = hbs
+    system = driveline()
+    omega = 1.5
+    sol = solve_hbm(system, omega, full)
+    assert bool(sol.converged)
+    steps = 128
+    mono = monodromy(system, full, sol.coeffs, jnp.asarray(omega), steps)
+    mu = system_multipliers(system, mono)
+    assert mu.shape == (2 * system.ndof - 2,)
+    everything = np.asarray(sorted_multipliers(mono))
+    # two neutral multipliers at 1 (undamped free rotation), the rest as returned
+    near_one = np.sort(np.abs(everything - 1.0))[:2]
+    assert np.all(near_one < 1e-6)
+    t = m_orthogonal_complement(system)
+    red = Reduced(system, t)
+    mm = np.asarray(t.T @ system.mass_matrix() @ t)
+    p = np.linalg.solve(mm, np.asarray(t.T @ system.mass_matrix()) @ np.asarray(sol.coeffs).T).T
+    mono_r = monodromy(red, full, jnp.asarray(p), jnp.asarray(omega), steps)
+    mu_r = np.asarray(sorted_multipliers(mono_r))
+    np.testing.assert_allclose(np.sort_complex(np.asarray(mu)), np.sort_complex(mu_r), atol=1e-8)
+    fl = floquet(system, full, sol.coeffs, omega, n_steps=steps)
+    np.testing.assert_allclose(fl.multipliers, mu, atol=1e-12)
+
+
+def test_k0_paths_unchanged(hbs):
+    """Without rigid modes the residual is the plain AFT residual and solve_hbm keeps its codes."""
+    full, _ = hbs
+    system = chain()
+    x = solve_hbm(system, 1.2, full).coeffs
+    np.testing.assert_array_equal(full.residual(system, x, 1.2), full._raw_residual(system, x, 1.2))
+    sol = solve_hbm(system, 1.2, full, x)
+    np.testing.assert_array_equal(sol.coeffs, sol.unknowns)
+    with pytest.raises(ValueError, match="coeffs0"):
+        solve_hbm(system, 1.2, full, jnp.zeros((3, 3)))
+    with pytest.raises(ValueError, match="structure"):
+        CondensedHarmonicBalance(R).unknown_shape(hj.Duffing())
