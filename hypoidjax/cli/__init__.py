@@ -44,7 +44,8 @@ def main(argv=None) -> int:
         print(f"hypoidjax {args.command}: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"hypoidjax {args.command}: interrupted", file=sys.stderr)
+        hint = getattr(args, "interrupt_hint", "")
+        print(f"hypoidjax {args.command}: interrupted" + (f"; {hint}" if hint else ""), file=sys.stderr)
         return 130
 
 

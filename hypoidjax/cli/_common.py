@@ -64,3 +64,39 @@ def add_cache_argument(p) -> None:
         action="store_true",
         help="do not use the persistent JAX compilation cache (~/.cache/hypoidjax/jax or $HYPOIDJAX_CACHE_DIR)",
     )
+
+
+def add_table_arguments(p, table: str, flags: dict[str, str], title: str) -> None:
+    """One option per ``[table]`` key of the config schema: ``flags`` maps ``--flag`` → key.
+
+    The help shows the meaning, unit, default and the config key; the parsed default is
+    ``None`` (not given), so a config value is used unless the option is typed.
+    """
+    from ..io.config import TABLES
+
+    schema = TABLES[table]
+    g = p.add_argument_group(title)
+    for flag, key in flags.items():
+        o = schema[key]
+        default = "" if o.default is None else f"default {o.default}; "
+        unit = f" [{o.unit}]" if o.unit and o.unit != "1" else ""
+        kw = dict(type=o.type, default=None, metavar=key.upper() if o.type is not str else None)
+        if o.choices:
+            kw["choices"] = o.choices
+            kw.pop("metavar")
+        g.add_argument(flag, dest=key, help=f"{o.doc}{unit} ({default}config [{table}] {key})", **kw)
+
+
+def table_values(args, table: str) -> dict:
+    """The ``[table]`` keys typed on the command line (``None`` where not given)."""
+    from ..io.config import TABLES
+
+    return {k: getattr(args, k) for k in TABLES[table] if hasattr(args, k)}
+
+
+def compilation_cache(args) -> dict | None:
+    """Turn on the persistent JAX compilation cache unless ``--no-cache``; returns its status
+    for ``run.json`` (``None`` when this build has no cache support)."""
+    if getattr(args, "no_cache", False):
+        return {"enabled": False, "reason": "--no-cache"}
+    return None

@@ -99,7 +99,7 @@ def plot_sweep(result, label: str = "", ax=None, poincare: bool = True, directio
             np.repeat(om[ok], k), p[ok].reshape(-1), ".", ms=1.5, color="k", alpha=0.6, label="x̃ at phase 0 (Poincaré)"
         )
         ax2.set_ylabel("x̃ at excitation phase 0")
-    ax.legend(handles=handles, loc="upper left", fontsize=7)
+    ax.legend(handles=handles, loc="upper left", fontsize=7, markerscale=2)
     return ax
 
 

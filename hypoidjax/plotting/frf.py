@@ -1,10 +1,31 @@
-"""Frequency-response plots of continued branches (Fig 3.3 style)."""
+"""Frequency-response plots of continued branches (Fig 3.3 style).
+
+Stable pieces solid, unstable dashed; with a [`hypoidjax.Branch`][] that carries located
+bifurcations the pieces end exactly at them and each located point is marked (fold ◆,
+period-doubling ▲, Neimark-Sacker ■), every marker kind named once in the legend.
+"""
 
 import numpy as np
 
+from ._figure import new_figure, save_figure
 
-def _segments(omega, y, stable):
-    """Split a branch into runs of equal stability (sharing end points, so the line is unbroken)."""
+
+OMEGA_LABEL = "Ω = ω/ωn (dimensionless mesh frequency)"
+QUANTITY_LABELS = {
+    "rms": "RMS of x̃ − mean (x̃ = x/b)",
+    "mean": "mean of x̃ = x/b",
+    "xmax": "max of x̃ = x/b",
+    "xmin": "min of x̃ = x/b",
+}
+BIFURCATION_MARKERS = {
+    "fold": ("D", "fold (turning point)"),
+    "period-doubling": ("^", "period-doubling"),
+    "neimark-sacker": ("s", "Neimark-Sacker"),
+}
+
+
+def _segments_of_arrays(omega, y, stable):
+    """Runs of equal stability sharing their end points (for branches without located points)."""
     runs, start = [], 0
     for i in range(1, len(omega) + 1):
         if i == len(omega) or stable[i] != stable[start]:
@@ -14,38 +35,92 @@ def _segments(omega, y, stable):
     return runs
 
 
-def plot_branch(ax, branch_or_dict, quantity: str = "rms", label: str | None = None, color=None, **kw):
-    """Plot `quantity` of a branch against Ω: stable solid, unstable dashed."""
+def branch_pieces(branch_or_dict, quantity: str = "rms"):
+    """``[(omega, values, stable)]`` pieces of one stability, ending at located bifurcations
+    when `branch_or_dict` is a [`hypoidjax.Branch`][] that has them."""
+    if hasattr(branch_or_dict, "segments") and quantity in ("omega", "mean", "rms", "xmax", "xmin"):
+        return [(s.omega, getattr(s, quantity), s.stable) for s in branch_or_dict.segments()]
     d = branch_or_dict.to_numpy() if hasattr(branch_or_dict, "to_numpy") else branch_or_dict
-    omega, y, stable = np.asarray(d["omega"]), np.asarray(d[quantity]), np.asarray(d["stable"], bool)
+    return _segments_of_arrays(np.asarray(d["omega"]), np.asarray(d[quantity]), np.asarray(d["stable"], bool))
+
+
+def located_points(branch) -> list:
+    """The located bifurcations of `branch` (empty for a dict or a branch without them)."""
+    if not hasattr(branch, "bifurcations"):
+        return []
+    return [p for p in branch.bifurcations() if hasattr(p, "kind") and p.kind in BIFURCATION_MARKERS]
+
+
+def plot_branch(ax, branch_or_dict, quantity: str = "rms", label: str | None = None, color=None, **kw):
+    """Plot `quantity` of a branch against Ω: stable solid, unstable dashed, labelled once."""
     first = True
-    for w, v, s in _segments(omega, y, stable):
+    for w, v, s in branch_pieces(branch_or_dict, quantity):
         (line,) = ax.plot(w, v, "-" if s else "--", color=color, label=label if first else None, **kw)
         color = line.get_color()
         first = False
     return color
 
 
-def frf_figure(branch, path, title: str = "", log: bool = True):
-    """Write the RMS (log axis) and mean of a branch against Ω to `path` (PNG)."""
-    import matplotlib
+def mark_bifurcations(ax, branch, quantity: str = "rms", color="k", seen: set | None = None) -> set:
+    """Mark the located bifurcations of `branch`; each kind gets a legend entry once per `seen`."""
+    seen = set() if seen is None else seen
+    for p in located_points(branch):
+        marker, name = BIFURCATION_MARKERS[p.kind]
+        ax.plot(
+            [float(p.omega)],
+            [float(getattr(p, quantity))],
+            marker,
+            color=color,
+            mfc="none",
+            ms=6,
+            label=name if p.kind not in seen else None,
+            zorder=5,
+        )
+        seen.add(p.kind)
+    return seen
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 7), sharex=True)
-    plot_branch(a1, branch, "rms", label="HBM")
+def stability_legend(ax) -> None:
+    """Legend keys for the line styles: stable solid, unstable dashed."""
+    ax.plot([], [], "k-", label="stable (Floquet |μ| < 1)")
+    ax.plot([], [], "k--", label="unstable")
+
+
+def hz_axis(ax, scales) -> None:
+    """A top axis in mesh frequency [Hz] for a model with [`hypoidjax.DimensionalScales`][]."""
+    wn = float(scales.omega_n)
+    top = ax.secondary_xaxis("top", functions=(lambda w: w * wn / (2 * np.pi), lambda f: 2 * np.pi * f / wn))
+    top.set_xlabel("mesh frequency [Hz]")
+
+
+def um_axis(ax, scales) -> None:
+    """A right axis in µm (x = b x̃) for a model with [`hypoidjax.DimensionalScales`][]."""
+    b = float(scales.backlash) * 1e6
+    right = ax.secondary_yaxis("right", functions=(lambda x: x * b, lambda u: u / b))
+    right.set_ylabel("[µm]")
+
+
+def frf_figure(branch, path, title: str = "", log: bool = True, scales=None):
+    """Write the RMS (log axis) and mean of a branch against Ω to `path` (PNG).
+
+    With `scales`, a top axis gives the mesh frequency in Hz and a right axis the
+    displacements in µm.
+    """
+    fig, axes = new_figure(2, 1, (7, 3.6), sharex=True)
+    a1, a2 = axes[0, 0], axes[1, 0]
+    for ax, quantity in ((a1, "rms"), (a2, "mean")):
+        plot_branch(ax, branch, quantity, label="HBM branch", color="C0")
+        mark_bifurcations(ax, branch, quantity)
+        stability_legend(ax)
+        ax.set_ylabel(QUANTITY_LABELS[quantity])
+        if scales is not None:
+            um_axis(ax, scales)
+        ax.legend(fontsize=7, loc="best")
     if log:
         a1.set_yscale("log")
-    a1.set_ylabel("RMS of x̃ − mean")
-    a1.plot([], [], "k-", label="stable")
-    a1.plot([], [], "k--", label="unstable")
-    a1.legend()
-    plot_branch(a2, branch, "mean")
-    a2.set_ylabel("mean of x̃")
-    a2.set_xlabel("Ω (dimensionless mesh frequency)")
+    a2.set_xlabel(OMEGA_LABEL)
+    if scales is not None:
+        hz_axis(a1, scales)
     if title:
-        a1.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        fig.suptitle(title)
+    return save_figure(fig, path)
