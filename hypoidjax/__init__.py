@@ -97,6 +97,10 @@ from ._solvers.floquet import (
     floquet as floquet,
     flow_monodromy as flow_monodromy,
     monodromy as monodromy,
+    system_multipliers as system_multipliers,
+)
+from ._solvers.condensed import (
+    CondensedHarmonicBalance as CondensedHarmonicBalance,
 )
 from ._solvers.hbm import (
     HarmonicBalance as HarmonicBalance,
