@@ -351,7 +351,7 @@ def _attach_point(kind, fun, u0, args, tol, max_steps, value_fn):
 
 
 @eqx.filter_jit
-def locate_peak(
+def resonance_peak(
     system: AbstractSystem,
     hb,
     x0,
@@ -386,7 +386,7 @@ def locate_peak(
 
 
 @eqx.filter_jit
-def locate_bifurcation(
+def bifurcation_point(
     system: AbstractSystem,
     hb,
     x0,
@@ -433,7 +433,7 @@ def branch_secant(system: AbstractSystem, branch, i: int, hb=None):
 
 
 def peak_start(system: AbstractSystem, branch, measure: str = "rms", hb=None, **response_kwargs):
-    """Start data ``(x0, Ω0, τ_ref)`` for [`hypoidjax.locate_peak`][]: the branch point of largest response."""
+    """Start data ``(x0, Ω0, τ_ref)`` for [`hypoidjax.resonance_peak`][]: the branch point of largest response."""
     hb = branch.hb if hb is None else hb
     n = int(branch.n_points)
     vals = np.array(
@@ -467,8 +467,8 @@ def bifurcation_starts(system: AbstractSystem, branch, kind: str, hb=None) -> li
     return out
 
 
-def locate_on_branch(system: AbstractSystem, branch, kind: str, measure: str = "rms", hb=None, **kwargs):
-    """Every `kind` point of `branch` located by [`hypoidjax.locate_bifurcation`][].
+def branch_bifurcation_points(system: AbstractSystem, branch, kind: str, measure: str = "rms", hb=None, **kwargs):
+    """Every `kind` point of `branch` located by [`hypoidjax.bifurcation_point`][].
 
     Each labelled point is tried from the midpoint of its two branch points, then from each of
     them; the first converged start wins. **Returns** a list of
@@ -479,7 +479,7 @@ def locate_on_branch(system: AbstractSystem, branch, kind: str, measure: str = "
     points = []
     for starts in bifurcation_starts(system, branch, kind, hb):
         for x0, w0 in starts:
-            pt = locate_bifurcation(system, hb, x0, w0, kind, measure, **kwargs)
+            pt = bifurcation_point(system, hb, x0, w0, kind, measure, **kwargs)
             if bool(pt.converged):
                 break
         points.append(pt)
@@ -504,8 +504,8 @@ def sensitivities(fn: Callable, system: AbstractSystem, params=None, *, mode: st
     **Arguments:**
 
     - `fn`: ``system -> scalar`` (reverse mode) or ``system -> array`` (forward mode), built
-      from the differentiable solves of this module (`solve_periodic`, `locate_peak`,
-      `locate_bifurcation`) and [`hypoidjax.response`][].
+      from the differentiable solves of this module (`solve_periodic`, `resonance_peak`,
+      `bifurcation_point`) and [`hypoidjax.response`][].
     - `params`: which leaves: ``None`` (every floating-point array leaf), a boolean filter
       tree like `system`, or a function ``system -> leaf or tuple of leaves`` (as for
       `eqx.tree_at`).
