@@ -5,20 +5,22 @@ to ground through the condensed stiffness of its [`hypoidjax.ShaftBearingAssembl
 spin row and column are zero (the bearings do not resist spin).
 
 **Time-invariant** ([`Support`][]): the support matrix with every bearing's stiffness
-averaged over its own roller pass (the orbit average used by the harmonic balance).
+averaged over its own roller pass, ``K̄_j`` (the orbit average the harmonic balance uses).
 
 **Time-varying** ([`TimeVaryingSupport`][]): each bearing's rollers orbit at the cage speed
 (eq 5.9) with the shaft speed ``ω_shaft = ω / N`` (ω the mesh frequency, N the body's tooth
-count), so bearing j's stiffness is periodic in its roller-pass phase
-``φ_j = Z_j κ_j ω t / N`` (κ_j the cage speed ratio, Z_j rollers). The support matrix is
-evaluated cheaply as
+count), so bearing j's stiffness ``K_j(t)`` is periodic in its cage angle ``κ_j ω t / N``
+(κ_j the cage speed ratio) with the roller-pass period. The support matrix is the **exact**
+condensation at every instant, made cheap by the Woodbury identity: the bearings change only
+the few slave DOFs at their nodes (``U``), so with ``D(t) = blockdiag(K_j(t) - K̄_j)``,
 
-$$K_s(t) = \\bar K + \\sum_j \\Delta K_j(\\varphi_j),$$
+$$K_s(t) = \\bar K_s + A\\, D (I + W D)^{-1} A^T,\\qquad A = K_{ms} G U,\\ W = U^T G U,\\
+G = \\bar K_{ss}^{-1},$$
 
-``ΔK_j`` the exact condensation with bearing j at its orbit position and the others at
-their averages, minus the all-averaged condensation ``K̄``, fitted by a Fourier series of
-`n_harmonics` harmonics in φ_j. The cross terms (two bearings varying at once) are dropped;
-[`support_fit_error`][] measures them against the exact condensation.
+a ``5 n_b`` square solve per evaluation instead of the whole FE model (tested against the
+full condensation). The bearings' own stiffness is Lim and Singh's, by autodiff, at the
+instant's orbit angles (no fit: near a roller entering the load zone it has a ``δ^{1/9}``
+cusp that a Fourier series resolves badly).
 
 **Bearing reactions** ([`bearing_reactions`][]): the body's displacement imposed at the
 reference node, the shaft-bearing FE model gives every bearing's displacement
@@ -34,9 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._fourier import basis as fourier_basis
 from .._systems.assembly import AbstractComponent, AbstractReducedComponent, AbstractTimeVaryingComponent
-from .._validation import check_finite, check_int, check_positive
+from .._validation import check_finite, check_int
 from .shaft import ShaftBearingAssembly
 
 
@@ -73,10 +74,6 @@ def _pass_average(asm: ShaftBearingAssembly, n_samples: int):
         c = 2 * jnp.pi / b.n_elements * jnp.arange(n_samples) / n_samples
         out.append(jnp.mean(jax.vmap(lambda ci: b.stiffness_6x6(d, ci))(c), axis=0))
     return jnp.stack(out)
-
-
-def _bearing_at(asm: ShaftBearingAssembly, j: int, cage_angle, averaged):
-    return averaged.at[j].set(asm.bearings[j].stiffness_6x6(asm.bearing_displacements[j], cage_angle))
 
 
 def _operating_loads(asm: ShaftBearingAssembly):
@@ -156,23 +153,23 @@ class Support(AbstractComponent):
 
 
 class TimeVaryingSupport(AbstractReducedComponent, AbstractTimeVaryingComponent):
-    """Support whose bearings' stiffness follows the roller orbit (eq 5.9); see the module docstring.
+    """Support whose bearings follow the roller orbit (eq 5.9); see the module docstring.
 
-    - `mean`: 6x6 orbit-averaged support matrix (in `stiffness()`).
-    - `variation`: ``(n_b, 2H+1, 5, 5)`` Fourier coefficients of ``ΔK_j`` in φ_j (mean removed
-      into `mean`).
-    - `pass_rates`: ``(n_b,)`` dφ_j/dω t = ``Z_j κ_j / N`` (roller-pass phase per mesh phase).
-    - `assembly`: the [`hypoidjax.ShaftBearingAssembly`][] (exact reactions at each instant).
+    - `mean`: 6x6 support matrix with pass-averaged bearings ``K̄_s`` (in `stiffness()`).
+    - `coupling`: ``A`` ``(5, 5 n_b)``; `flexibility`: ``W`` ``(5 n_b, 5 n_b)`` (Woodbury terms).
+    - `assembly`: the [`hypoidjax.ShaftBearingAssembly`][] (bearings, operating points).
+    - `shaft_speed_ratio`: ``1/N``: shaft speed per mesh frequency.
     - `recovery`, `bearing_matrices`, `operating_loads`, `bearing_numbers`, `damping_matrix`:
-      as for [`Support`][] (orbit-averaged values).
+      as for [`Support`][] (pass-averaged values; `time_invariant()` returns that support).
 
-    The time-varying rest ``-(K_s(t) - mean) q`` acts through the five non-spin coordinates.
+    The time-varying rest ``-(K_s(t) - K̄_s) q`` acts through the five non-spin coordinates.
     """
 
     mean: Float[Array, "6 6"] = eqx.field(converter=_arr)
-    variation: Float[Array, "nb ncoeff 5 5"] = eqx.field(converter=_arr)
-    pass_rates: Float[Array, " nb"] = eqx.field(converter=_arr)
+    coupling: Float[Array, "5 m"] = eqx.field(converter=_arr)
+    flexibility: Float[Array, "m m"] = eqx.field(converter=_arr)
     assembly: ShaftBearingAssembly
+    shaft_speed_ratio: Float[Array, ""] = eqx.field(converter=_arr)
     recovery: Float[Array, "nb 5 5"] = eqx.field(converter=_arr)
     bearing_matrices: Float[Array, "nb 6 6"] = eqx.field(converter=_arr)
     operating_loads: Float[Array, "nb 5"] = eqx.field(converter=_arr)
@@ -183,10 +180,6 @@ class TimeVaryingSupport(AbstractReducedComponent, AbstractTimeVaryingComponent)
     def ndof_local(self) -> int:
         return 6
 
-    @property
-    def n_harmonics(self) -> int:
-        return (self.variation.shape[1] - 1) // 2
-
     def stiffness(self):
         return self.mean
 
@@ -196,17 +189,23 @@ class TimeVaryingSupport(AbstractReducedComponent, AbstractTimeVaryingComponent)
     def basis(self):
         return jnp.eye(6)[:, :5]
 
-    def phases(self, t, omega):
-        """Roller-pass phases φ_j [rad] of every bearing at time `t` [s], mesh frequency `omega` [rad/s]."""
-        return self.pass_rates * omega * t
+    def cage_angles(self, t, omega):
+        """Cage angle of each bearing [rad] at time `t` [s] and mesh frequency `omega` [rad/s] (eq 5.9)."""
+        return self.assembly.cage_angles(self.shaft_speed_ratio * omega * t)
+
+    def _update(self, t, omega):
+        kb = self.assembly.bearing_matrices(self.cage_angles(t, omega))[:, :5, :5]
+        d = jax.scipy.linalg.block_diag(*(kb - self.bearing_matrices[:, :5, :5]))
+        return kb, d, jnp.eye(d.shape[0]) + self.flexibility @ d
 
     def variation_at(self, t, omega):
-        """``Σ_j ΔK_j(φ_j(t))`` (5x5)."""
-        e = fourier_basis(self.phases(t, omega), self.n_harmonics)
-        return jnp.einsum("jc,jcab->ab", e, self.variation)
+        """``K_s(t) - K̄_s`` on the five non-spin coordinates (5x5), exact."""
+        _, d, iwd = self._update(t, omega)
+        dk = self.coupling @ d @ jnp.linalg.solve(iwd, self.coupling.T)
+        return 0.5 * (dk + dk.T)
 
     def matrix_at(self, t, omega):
-        """The 6x6 support matrix at time `t` (mean plus the fitted variation)."""
+        """The 6x6 support matrix at time `t`."""
         return self.mean.at[:5, :5].add(self.variation_at(t, omega))
 
     def reduced_force(self, t, z, zdot, omega):
@@ -223,21 +222,30 @@ class TimeVaryingSupport(AbstractReducedComponent, AbstractTimeVaryingComponent)
             self.damping_matrix,
         )
 
-    def cage_angles(self, t, omega):
-        """Cage angle of each bearing [rad] (φ_j / Z_j)."""
-        z = jnp.asarray([b.n_elements for b in self.assembly.bearings], float)
-        return self.phases(t, omega) / z
-
     def reactions(self, t, q, omega):
-        """Exact bearing loads ``(n_b, 5)`` with every bearing at its orbit position at time `t`."""
-        asm = self.assembly
-        kb = asm.bearing_matrices(self.cage_angles(t, omega))
-        _, rec = condensation(asm, kb)
-        return bearing_reactions(rec, kb, self.operating_loads, q)
+        """Bearing loads ``(n_b, 5)`` at time `t` with every bearing at its orbit position (exact)."""
+        kb, _, iwd = self._update(t, omega)
+        u = -jnp.linalg.solve(iwd, self.coupling.T @ q[:5]).reshape(-1, 5)
+        return self.operating_loads + jnp.einsum("jab,jb->ja", kb, u)
 
     def observables(self, t, q, v, omega):
         del v
         return _reaction_dict(self.bearing_numbers, self.reactions(t, q, omega))
+
+
+def _woodbury_terms(asm: ShaftBearingAssembly, bearing_matrices):
+    """``A = K_ms G U`` and ``W = Uᵀ G U`` of the spin-free model with the given bearings."""
+    nn = asm.shaft.n_nodes
+    k = asm.stiffness(bearing_matrices=bearing_matrices)
+    keep = np.array([6 * n + d for n in range(nn) for d in range(5)])
+    kr = k[np.ix_(keep, keep)]
+    master = 5 * asm.reference_node + np.arange(5)
+    slave = np.setdiff1d(np.arange(5 * nn), master)
+    pos = {int(g): i for i, g in enumerate(slave)}
+    u_rows = [pos[5 * n + d] for n in asm.bearing_nodes for d in range(5)]
+    u = jnp.zeros((slave.size, len(u_rows))).at[np.array(u_rows), np.arange(len(u_rows))].set(1.0)
+    gu = jnp.linalg.solve(kr[np.ix_(slave, slave)], u)
+    return kr[np.ix_(master, slave)] @ gu, u.T @ gu
 
 
 def support_from_assembly(
@@ -246,7 +254,6 @@ def support_from_assembly(
     *,
     time_varying: bool = False,
     n_teeth: int = 1,
-    n_harmonics: int = 4,
     n_samples: int = 32,
     damping_matrix=None,
 ):
@@ -258,63 +265,31 @@ def support_from_assembly(
     - `bearing_numbers`: labels for the observables (default ``1..n_b``).
     - `time_varying`: build the roller-orbit model.
     - `n_teeth`: the body's tooth count N (shaft speed = mesh frequency / N).
-    - `n_harmonics`: H of each bearing's fit; `n_samples`: samples per roller pass (> 2H).
+    - `n_samples`: cage positions per roller pass for the pass averages.
     - `damping_matrix`: 6x6 support damping (default zero).
     """
     check_int("support_from_assembly", "n_teeth", n_teeth, 1)
-    check_int("support_from_assembly", "n_harmonics", n_harmonics, 0)
-    check_int("support_from_assembly", "n_samples", n_samples, 2 * n_harmonics + 1)
+    check_int("support_from_assembly", "n_samples", n_samples, 1)
     nb = asm.n_bearings
     numbers = tuple(range(1, nb + 1)) if bearing_numbers is None else tuple(int(n) for n in bearing_numbers)
     if len(numbers) != nb:
         raise ValueError(f"`support_from_assembly(bearing_numbers=...)` got {numbers!r}; expected {nb} labels.")
     cdamp = jnp.zeros((6, 6)) if damping_matrix is None else _arr(damping_matrix)
-    k_bar, rec, averaged, loads, coeffs = _fit(asm, n_harmonics, n_samples, time_varying)
+    k_bar, rec, averaged, loads, a, w = _build(asm, n_samples)
     if not time_varying:
         return Support(k_bar, rec, averaged, loads, numbers, cdamp)
-    mean = k_bar.at[:5, :5].add(jnp.sum(coeffs[:, 0], axis=0))
-    coeffs = coeffs.at[:, 0].set(0.0)
-    rates = jnp.stack([b.n_elements * b.cage_speed_ratio() / n_teeth for b in asm.bearings])
-    return TimeVaryingSupport(mean, coeffs, rates, asm, rec, averaged, loads, numbers, cdamp)
+    return TimeVaryingSupport(k_bar, a, w, asm, 1.0 / n_teeth, rec, averaged, loads, numbers, cdamp)
 
 
 @eqx.filter_jit
-def _fit(asm, n_harmonics: int, n_samples: int, time_varying: bool):
+def _build(asm, n_samples: int):
     averaged = _pass_average(asm, n_samples)
     k_bar, rec = condensation(asm, averaged)
-    loads = _operating_loads(asm)
-    if not time_varying:
-        return k_bar, rec, averaged, loads, None
-    phase = 2 * np.pi * np.arange(n_samples) / n_samples
-    proj = jnp.asarray(np.linalg.pinv(fourier_basis(phase, n_harmonics)))
-    coeffs = []
-    for j, b in enumerate(asm.bearings):
-        cage = jnp.asarray(phase) / b.n_elements
-        ks = jax.vmap(lambda c: condensation(asm, _bearing_at(asm, j, c, averaged))[0][:5, :5])(cage)
-        coeffs.append(jnp.einsum("cn,nab->cab", proj, ks - k_bar[:5, :5]))
-    return k_bar, rec, averaged, loads, jnp.stack(coeffs)
+    a, w = _woodbury_terms(asm, averaged)
+    return k_bar, rec, averaged, _operating_loads(asm), a, w
 
 
 def exact_support_matrix(support: TimeVaryingSupport, t, omega):
-    """The exact condensation (all bearings at their orbit positions at time `t`), 6x6."""
+    """The full condensation of the FE model with every bearing at its orbit position at `t` (6x6)."""
     asm = support.assembly
     return condensation(asm, asm.bearing_matrices(support.cage_angles(t, omega)))[0]
-
-
-@eqx.filter_jit
-def _fit_error(support, t, omega):
-    exact = jax.vmap(lambda ti: exact_support_matrix(support, ti, omega))(t)
-    fit = jax.vmap(lambda ti: support.matrix_at(ti, omega))(t)
-    return jnp.max(jnp.abs(fit - exact)) / jnp.max(jnp.abs(exact - support.mean))
-
-
-def support_fit_error(support: TimeVaryingSupport, omega=1.0, n_times: int = 64, span=None):
-    """Max |fitted − exact| support entry over `n_times` instants, relative to max |exact − mean|.
-
-    `span` [s] defaults to the longest roller-pass period; the error contains the dropped
-    cross terms and the Fourier truncation.
-    """
-    check_positive("support_fit_error", "omega", omega)
-    if span is None:
-        span = 2 * jnp.pi / (jnp.min(support.pass_rates) * omega)
-    return _fit_error(support, jnp.linspace(0.0, span, n_times), _arr(omega))

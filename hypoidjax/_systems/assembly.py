@@ -202,8 +202,9 @@ class Assembly(AbstractSystem):
                 f"{len(self.components)} distinct names."
             )
         if self.n_rigid is None:
+            sc = np.asarray(self.scaling.coordinate)
             self.n_rigid = count_rigid_modes(
-                self._scaled(self.assembled("mass"), 0), self._scaled(self.assembled("stiffness"), 2)
+                self._assembled_numpy("mass") * np.outer(sc, sc), self._assembled_numpy("stiffness") * np.outer(sc, sc)
             )
 
     def __check_init__(self):
@@ -273,8 +274,15 @@ class Assembly(AbstractSystem):
         """Global SI matrix ``"mass"``, ``"damping"`` or ``"stiffness"`` (scatter-add of the components')."""
         out = jnp.zeros((self.ndof, self.ndof))
         for c, m in zip(self.components, self.dof_maps):
-            idx = np.asarray(m)
-            out = out.at[np.ix_(idx, idx)].add(getattr(c, which)())
+            p = np.zeros((self.ndof, len(m)))
+            p[np.asarray(m), np.arange(len(m))] = 1.0
+            out = out + p @ getattr(c, which)() @ p.T
+        return out
+
+    def _assembled_numpy(self, which: str) -> np.ndarray:
+        out = np.zeros((self.ndof, self.ndof))
+        for c, m in zip(self.components, self.dof_maps):
+            out[np.ix_(np.asarray(m), np.asarray(m))] += np.asarray(getattr(c, which)())
         return out
 
     def _scatter(self, parts):
@@ -408,29 +416,33 @@ class Assembly(AbstractSystem):
         f = jax.vmap(self.force, in_axes=(0, None, None, None))(t, q, jnp.zeros_like(q), _arr(omega))
         return jnp.mean(f, axis=0)
 
-    def static_equilibrium(self, q0=None, n_iter: int = 30, omega=1.0):
+    def static_equilibrium(self, q0=None, n_chord: int = 60, n_newton: int = 4, omega=1.0):
         """Constant state where the period-averaged force vanishes, zero along the rigid modes.
 
-        Newton on ``[F̄(q) + R μ; Rᵀ q] = 0`` (``R`` = `rigid_modes`), fixed `n_iter` steps,
-        from `q0` (default: the solution of the assembled linear statics).
+        Chord iterations with the assembled stiffness ``K`` (which holds the mesh's reference
+        spring), ``q ← q + [K R; Rᵀ 0]⁻¹ [F̄(q); -Rᵀq]``, walk through a dead zone at a rate
+        set by the load and converge geometrically once in contact; a few Newton steps
+        (autodiff Jacobian) then polish. ``R`` = `rigid_modes`; `q0` defaults to zero.
         """
         r = self.rigid_modes()
         k = r.shape[1]
         n = self.ndof
-        if q0 is None:
-            kmat = self._scaled(self.assembled("stiffness"), 2)
-            f0 = self.mean_force(jnp.zeros(n), omega=omega)
-            a = jnp.block([[kmat, r], [r.T, jnp.zeros((k, k))]])
-            q0 = jnp.linalg.solve(a, jnp.concatenate([f0, jnp.zeros(k)]))[:n]
+        q0 = jnp.zeros(n) if q0 is None else jnp.asarray(q0, float)
+        kmat = self._scaled(self.time_invariant().assembled("stiffness"), 2)
+        lu = jax.scipy.linalg.lu_factor(jnp.block([[kmat, r], [r.T, jnp.zeros((k, k))]]))
 
-        def step(_, q):
+        def chord(_, q):
+            f = self.mean_force(q, omega=omega)
+            return q + jax.scipy.linalg.lu_solve(lu, jnp.concatenate([f, -r.T @ q]))[:n]
+
+        def newton(_, q):
             f = self.mean_force(q, omega=omega)
             j = jax.jacfwd(self.mean_force)(q, omega=omega)
-            a = jnp.block([[j, r], [r.T, jnp.zeros((k, k))]])
-            d = jnp.linalg.solve(a, -jnp.concatenate([f, r.T @ q]))
-            return q + d[:n]
+            a = jnp.block([[-j, r], [r.T, jnp.zeros((k, k))]])
+            return q + jnp.linalg.solve(a, jnp.concatenate([f, -r.T @ q]))[:n]
 
-        return jax.lax.fori_loop(0, n_iter, step, q0)
+        q = jax.lax.fori_loop(0, n_chord, chord, q0)
+        return jax.lax.fori_loop(0, n_newton, newton, q)
 
     def reference_state(self):
         """Static equilibrium (period-averaged force zero, zero mean along the rigid modes)."""
