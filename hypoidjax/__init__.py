@@ -71,7 +71,7 @@ from ._components.shaft import (
     shaft_assembly_example as shaft_assembly_example,
 )
 from ._fourier import FourierSeries as FourierSeries, fit_samples as fit_samples
-from ._results import RESULTS as RESULTS
+from ._results import RESULTS as RESULTS, result_message as result_message
 from ._solvers.analysis import (
     APERIODIC as APERIODIC,
     IMPACT_NAMES as IMPACT_NAMES,
@@ -129,6 +129,30 @@ from ._systems.torsional import (
     TorsionalGearPair as TorsionalGearPair,
     backlash as backlash,
 )
+
+# --- composition layer and the geared rotor (chapter 5) ---
+from ._components.bodies import (
+    Inertia as Inertia,
+    LinearElement as LinearElement,
+    RigidBody as RigidBody,
+    TorsionalShaft as TorsionalShaft,
+)
+from ._components.mesh_component import MeshComponent as MeshComponent
+from ._components.supports import (
+    Support as Support,
+    TimeVaryingSupport as TimeVaryingSupport,
+    support_from_assembly as support_from_assembly,
+)
+from ._systems.assembly import (
+    AbstractComponent as AbstractComponent,
+    AbstractNonlinearComponent as AbstractNonlinearComponent,
+    AbstractReducedComponent as AbstractReducedComponent,
+    AbstractTimeVaryingComponent as AbstractTimeVaryingComponent,
+    Assembly as Assembly,
+    Scaling as Scaling,
+)
+from ._systems.geared_rotor import GearedRotor as GearedRotor, linear_modes as linear_modes
+from ._systems.rotor_presets import rotor_from_config as rotor_from_config, table_5_1_rotor as table_5_1_rotor
 
 # --- analysis (issue 3) ---
 from ._workflows.existence import (

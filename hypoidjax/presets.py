@@ -1,12 +1,15 @@
-"""The dissertation's cases by name (Tables 3.1, 3.2, 4.1 and the parameter sets of Figs 3.4-3.7, 4.8, 4.10).
+"""The dissertation's cases by name (Tables 3.1, 3.2, 4.1 and the parameter sets of Figs 3.4-3.7, 4.8, 4.10; Table 5.1).
 
-`preset(name)` returns a [`hypoidjax.TorsionalGearPair`][]; `PRESETS` lists the names with a
-one-line description. Unknown names are refused with the list of known ones.
+`preset(name)` returns a [`hypoidjax.TorsionalGearPair`][] (``ch3-``, ``ch4-``, ``table-``) or a
+[`hypoidjax.GearedRotor`][] (``ch5-``); `PRESETS` lists the names with a one-line
+description. Unknown names are refused with the list of known ones.
 """
 
 from collections.abc import Callable
 
 from ._fourier import FourierSeries
+from ._system import AbstractSystem
+from ._systems.rotor_presets import ROTOR_PRESETS
 from ._systems.torsional import TorsionalGearPair
 
 
@@ -91,8 +94,8 @@ def table_3_2_pair() -> TorsionalGearPair:
     )
 
 
-def _table() -> dict[str, tuple[str, Callable[[], TorsionalGearPair]]]:
-    t: dict[str, tuple[str, Callable[[], TorsionalGearPair]]] = {}
+def _table() -> dict[str, tuple[str, Callable[[], AbstractSystem]]]:
+    t: dict[str, tuple[str, Callable[[], AbstractSystem]]] = {}
     t["ch3-baseline"] = ("Table 3.1 light-load baseline (T̃p=0.1, ζ=0.03, η=0.75, ẽ3=-0.5)", baseline_pair)
     t["ch4-baseline"] = ("Table 4.1 (identical to Table 3.1)", baseline_pair)
     for tp in (0.3, 0.5):
@@ -121,6 +124,7 @@ def _table() -> dict[str, tuple[str, Callable[[], TorsionalGearPair]]]:
     for r in (0.25, 0.5, 1.0, 2.0, 4.0):
         t[f"ch3-stiffness-asymmetry-{r}"] = (f"Fig 3.7: rk={r}", lambda r=r: baseline_pair(rk=r))
     t["table-3.2"] = ("Table 3.2 physical example built from its own inputs (ωn=4635 rad/s, η=6.95)", table_3_2_pair)
+    t.update(ROTOR_PRESETS)
     return t
 
 
@@ -138,7 +142,7 @@ def preset_names() -> list[str]:
     return list(PRESETS)
 
 
-def preset(name: str) -> TorsionalGearPair:
+def preset(name: str) -> AbstractSystem:
     """The named case. Raises ``ValueError`` listing the known names for an unknown one."""
     try:
         return PRESETS[name][1]()
