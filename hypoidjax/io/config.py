@@ -114,7 +114,7 @@ SOLVER_OPTIONS = {
         str,
         "auto",
         "",
-        "full | condensed | auto (condensed when the system has a linear structure)",
+        "full, condensed or auto (condensed when the system has a linear structure)",
         ("auto", "full", "condensed"),
     ),
     "omega_min": Option(float, 0.2, "dimensionless Ω", "low end of the frequency range"),
@@ -129,7 +129,11 @@ SOLVER_OPTIONS = {
 #: ``[integration]``: time integration (``sweep``, ``simulate``); fields of `IntegrationOptions`.
 INTEGRATION_OPTIONS = {
     "solver": Option(
-        str, "dopri8", "", "dopri8 | tsit5 | dopri5 | rk8-switch", ("dopri8", "tsit5", "dopri5", "rk8-switch")
+        str,
+        "dopri8",
+        "",
+        "dopri8, tsit5, dopri5 (adaptive) or rk8-switch (fixed step, split at switches)",
+        ("dopri8", "tsit5", "dopri5", "rk8-switch"),
     ),
     "rtol": Option(float, 1e-9, "1", "relative tolerance (adaptive solvers)"),
     "atol": Option(float, 1e-9, "1", "absolute tolerance (adaptive solvers)"),
@@ -257,7 +261,8 @@ class Config:
         if self.kind != "torsional":
             lines.append(dump_toml({k: v for k, v in self.raw.items() if k not in TABLES}))
         else:
-            lines.append(dump_toml({"model": self.model_table()}))
+            model_notes = {k: ("", v) for k, v in (SCALAR_FIELDS | SERIES_FIELDS).items()}
+            lines.append(dump_toml({"model": self.model_table()}, units=model_notes))
             rec = self.record()
             if "scales" in rec:
                 lines.append(dump_toml({"scales": rec["scales"]}, units=SCALES_FIELDS))
@@ -294,7 +299,9 @@ def dump_toml(doc: dict, units: dict | None = None) -> str:
             tables.append(f"\n[{key}]")
             for k, v in value.items():
                 note = units.get(k)
-                comment = f"  # [{note[0]}] {note[1]}" if note else ""
+                comment = ""
+                if note:
+                    comment = f"  # [{note[0]}] {note[1]}" if note[0] not in ("", "1") else f"  # {note[1]}"
                 tables.append(f"{k} = {_toml_value(v)}{comment}")
         else:
             head.append(f"{key} = {_toml_value(value)}")

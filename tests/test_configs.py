@@ -1,0 +1,80 @@
+"""The example configs in examples/configs load, resolve as documented and run."""
+
+import json
+import pathlib
+import re
+
+import pytest
+
+from hypoidjax.cli import main
+from hypoidjax.io.config import (
+    INTEGRATION_OPTIONS,
+    PHYSICAL_FIELDS,
+    SCALAR_FIELDS,
+    SERIES_FIELDS,
+    SOLVER_OPTIONS,
+    resolve,
+    resolve_config,
+)
+
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+EXAMPLES = sorted((ROOT / "examples" / "configs").glob("*.toml"))
+# R = 8 and the default buffer: the compiled continuation of tests/test_cli_frf.py is reused.
+QUICK = ["--harmonics", "8", "--omega-min", "0.3", "--omega-max", "0.4", "--quiet"]
+# Examples whose model has another pytree structure (scales, longer series) compile afresh.
+OWN_COMPILE = {"physical_table_3_2", "dimensionless_custom"}
+RUNS = [pytest.param(p, marks=pytest.mark.slow) if p.stem in OWN_COMPILE else p for p in EXAMPLES]
+
+
+def test_there_are_examples():
+    assert len(EXAMPLES) >= 4
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.stem)
+def test_example_loads_and_dumps_a_config_that_loads_back(path, capsys):
+    config = resolve_config(str(path))
+    assert config.system.ndof >= 1
+    assert main(["frf", str(path), "--dump-config"]) == 0
+    import tomllib
+
+    again = resolve(tomllib.loads(capsys.readouterr().out))
+    if config.kind == "torsional":
+        assert again.system.to_dict() == config.system.to_dict()  # repr floats round-trip exactly
+
+
+@pytest.mark.parametrize("path", RUNS, ids=lambda p: p.stem)
+def test_example_quick_frf_run(path, tmp_path):
+    out = tmp_path / path.stem
+    assert main(["frf", str(path), "--out", str(out), *QUICK]) == 0
+    rec = json.loads((out / "run.json").read_text())
+    assert rec["result"] == "successful" and rec["points"] > 2
+    assert rec["solver"]["harmonics"] == 8
+    header = (out / "branch.csv").read_text().splitlines()[0].split(",")
+    assert header[:4] == ["omega", "mean", "rms", "stable"]
+    if rec.get("scales"):
+        assert {"frequency_hz", "rms_um"} <= set(header)
+
+
+def test_physical_example_derives_the_dimensionless_model():
+    c = resolve_config(str(ROOT / "examples/configs/physical_table_3_2.toml"))
+    m = c.system
+    assert float(m.scales.omega_n) == pytest.approx(4635.34, rel=1e-5)  # sqrt(kd1/me1), Table 3.2 inputs
+    assert float(m.eta) == pytest.approx(0.03 * 0.1119**2 / (0.08 * 0.026**2))
+    assert float(m.zeta) == pytest.approx(0.03, rel=1e-6)  # c_d chosen for ζ = 0.03
+    # Tg derived as (λgd1/λpd1) Tp, i.e. T̃g = η T̃p in the dimensionless model.
+    assert float(m.Tg) == pytest.approx(float(m.eta) * float(m.Tp))
+    assert "physical.Tg" in c.derived
+
+
+def test_heavy_load_example_records_the_derived_gear_torque():
+    c = resolve_config(str(ROOT / "examples/configs/heavy_load.toml"))
+    assert float(c.system.Tg) == pytest.approx(0.75 * 0.3)
+    assert c.record()["derived"]["model.Tg"].startswith("eta * Tp = 0.225")
+
+
+def test_schema_doc_lists_every_key():
+    doc = (ROOT / "docs" / "configs.md").read_text()
+    keys = [*SOLVER_OPTIONS, *INTEGRATION_OPTIONS, *PHYSICAL_FIELDS, *SCALAR_FIELDS, *SERIES_FIELDS]
+    missing = [k for k in keys if not re.search(rf"`{re.escape(k)}`", doc)]
+    assert not missing
