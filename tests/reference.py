@@ -16,19 +16,20 @@ def scipy_reference(fun, y0, t_eval, *, switches=(), rtol=1e-12, atol=1e-12, met
     - `fun`: ``fun(t, y) -> dy/dt`` on NumPy arrays.
     - `y0`: initial state at ``t_eval[0]``.
     - `t_eval`: increasing output times.
-    - `switches`: ``(index, value)`` pairs: the surfaces ``y[index] = value``.
+    - `switches`: ``(index, value)`` pairs (the surfaces ``y[index] = value``) or callables
+      ``g(y)`` (the surfaces ``g(y) = 0``).
     - `rtol`, `atol`, `method`: passed to `solve_ivp`.
 
     **Returns:** ``(ys, n_events)``: states at `t_eval` (``len(t_eval) x len(y0)``) and the
     number of switch crossings met.
     """
 
-    def event(i, v):
-        e = lambda t, y: y[i] - v
+    def event(sw):
+        e = (lambda t, y: sw(y)) if callable(sw) else (lambda t, y: y[sw[0]] - sw[1])
         e.terminal = True
         return e
 
-    events = [event(i, v) for i, v in switches]
+    events = [event(sw) for sw in switches]
     t_eval = np.asarray(t_eval, float)
     t, y = float(t_eval[0]), np.asarray(y0, float)
     out = [y]

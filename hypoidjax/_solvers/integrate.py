@@ -7,19 +7,28 @@ function serves every frequency, and `jax.vmap` over Ω and over initial states 
 
 **Accuracy at the backlash switches.** The backlash force ``f̃(x̃)`` of eq 3.31a is continuous
 with a kinked derivative at ``x̃ = ±1``; where drive and coast parameters differ the vector
-field itself jumps at the side switch. The default integrator (`diffrax.Dopri8` with a
-`diffrax.PIDController`, ``rtol = atol = 1e-10``) has no event location: its error
-estimator sees the kink and shrinks the step there. Against a scipy DOP853 reference at
-``rtol = 1e-12`` that restarts at every switch (``tests/reference.py``,
-``tests/test_integrate.py``), starting on the attractor, the state after 20 excitation
-periods agrees to 9e-9 (ch3 baseline, period-2 double-sided impact at Ω = 0.95, 60 switch
-crossings), 5e-9 (period-3 at Ω = 1.75) and 1.3e-8 for an asymmetric pair whose vector field
-jumps at the side switch (rk = 0.5, rda = 2, rp = 0.9, rg = 1.1), with x̃ of order 1; at
-``rtol = 1e-9`` the errors are 7e-8, 4e-8, 8e-8 (`diffrax.Tsit5` at 1e-9: 7e-7, 4e-7, 1.3e-6).
-About 120 steps per excitation period (300 for the asymmetric pair). Starting off the
-attractor, errors grow with the transient's sensitivity (about 2x per period at Ω = 0.95), so
-compare transients over few periods only. No smoothed
-backlash is offered.
+field itself jumps at the side switch. Against a scipy DOP853 reference at ``rtol = 1e-12``
+that restarts at every switch (``tests/reference.py``), starting on the attractor, the
+state after 20 excitation periods agrees with it as follows (ch3 baseline: period-2
+double-sided impact at Ω = 0.95, 60 switch crossings, and period 3 at Ω = 1.75; an
+asymmetric pair whose vector field jumps at the side switch, rk = 0.5, rda = 2, rp = 0.9,
+rg = 1.1, at Ω = 0.95; x̃ of order 1):
+
+| solver | Ω = 0.95 | Ω = 1.75 | asymmetric | steps per period |
+|---|---|---|---|---|
+| ``"dopri8"``, ``rtol = atol = 1e-10`` (default) | 1.1e-8 | 5.7e-9 | 1.4e-8 | about 120 (300 asymmetric) |
+| ``"dopri8"``, ``rtol = atol = 1e-9`` | 7e-8 | 4e-8 | 8e-8 | |
+| ``"rk8-switch"``, 64 steps per period (default) | 6.0e-10 | 2.6e-10 | 1.6e-9 | 64 plus 2-3 per crossing |
+
+The adaptive diffrax solvers have no event location: the error estimator sees the kink and
+shrinks the step there. ``"rk8-switch"`` takes fixed eighth-order steps (a fixed fraction
+of the excitation period) and ends a step on every zero of `system.switch_functions`
+(``tests/test_fast_ni.py``): no step straddles a kink or a jump, so it is both more
+accurate and, batched under `jax.vmap`, much faster (``benchmarks/bench_ni.py``). It needs
+the system to declare its switch surfaces; a missed double crossing inside one step (a
+grazing contact) is not resolved. Starting off the attractor, errors grow with the
+transient's sensitivity (about 2x per period at Ω = 0.95), so compare transients over few
+periods only. No smoothed backlash is offered.
 """
 
 import dataclasses
@@ -28,6 +37,7 @@ import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float, Int
 
 from .._system import AbstractSystem
@@ -88,9 +98,9 @@ class IntegrationOptions(eqx.Module):
     samples_per_period: int = eqx.field(static=True, default=64)
     n_transient: int = eqx.field(static=True, default=200)
     n_record: int = eqx.field(static=True, default=50)
-    steps_per_period: int = eqx.field(static=True, default=128)
+    steps_per_period: int = eqx.field(static=True, default=64)
     max_step: Float[Array, ""] = eqx.field(converter=_float, default=float("inf"))
-    n_locate: int = eqx.field(static=True, default=2)
+    n_locate: int = eqx.field(static=True, default=4)
 
     def __check_init__(self):
         w = "IntegrationOptions"
@@ -226,23 +236,29 @@ def _adaptive_record(system, omega, y0, n_transient, options):
 # Dormand-Prince 8(7) (diffrax's tableau): with a fixed step only the eighth-order solution is
 # used; its last stage (weight 0) is not evaluated.
 _TABLEAU = dfx.Dopri8.tableau
-_RK_C = [0.0, *map(float, _TABLEAU.c)]
-_RK_A = [[float(x) for x in row] for row in _TABLEAU.a_lower]
-_RK_B = [float(x) for x in _TABLEAU.b_sol]
-_N_STAGES = max(i for i, b in enumerate(_RK_B) if b != 0.0) + 1
+_RK_B_ALL = np.asarray(_TABLEAU.b_sol, float)
+_N_STAGES = int(np.max(np.nonzero(_RK_B_ALL)[0])) + 1
+_RK_C = np.concatenate([[0.0], np.asarray(_TABLEAU.c, float)])[:_N_STAGES]
+_RK_A = np.zeros((_N_STAGES, _N_STAGES))
+for _i, _row in enumerate(_TABLEAU.a_lower[: _N_STAGES - 1]):
+    _RK_A[_i + 1, : _i + 1] = np.asarray(_row, float)
+_RK_B = _RK_B_ALL[:_N_STAGES]
 
 
 def _rk8_step(field, t, y, k1, h):
-    """One eighth-order step of length `h` from ``(t, y)`` with ``k1 = field(t, y)``."""
+    """One eighth-order step of length `h` from ``(t, y)`` with ``k1 = field(t, y)``.
+
+    The stages are unrolled: 1.5x faster under `jax.vmap` than a loop over them.
+    """
     ks = [k1]
     for i in range(1, _N_STAGES):
-        row = _RK_A[i - 1]
-        inc = sum(row[j] * ks[j] for j in range(i) if row[j] != 0.0)
-        ks.append(field(t + _RK_C[i] * h, y + h * inc))
-    return y + h * sum(_RK_B[j] * ks[j] for j in range(_N_STAGES) if _RK_B[j] != 0.0)
+        row = _RK_A[i]
+        inc = sum(float(row[j]) * ks[j] for j in range(i) if row[j] != 0.0)
+        ks.append(field(t + float(_RK_C[i]) * h, y + h * inc))
+    return y + h * sum(float(_RK_B[j]) * ks[j] for j in range(_N_STAGES) if _RK_B[j] != 0.0)
 
 
-def _hermite_root(g0, d0, g1, d1, n_iter: int = 4):
+def _hermite_root(g0, d0, g1, d1, n_iter: int = 3):
     """Root θ in [0, 1] of the cubic Hermite interpolant of ``g`` (values `g0`, `g1`, slopes
     `d0`, `d1` per unit θ) that changes sign on [0, 1]: secant start, safeguarded Newton."""
     theta = jnp.clip(g0 / jnp.where(g0 != g1, g0 - g1, 1.0), 0.0, 1.0)
@@ -258,85 +274,100 @@ def _hermite_root(g0, d0, g1, d1, n_iter: int = 4):
 def _switch_record(system, omega, y0, n_transient, options):
     """Fixed-step Dopri8 with every step split at the first zero of the switch functions.
 
-    Each iteration tries the step to the next grid point. If a switch function changes sign
-    over it, the crossing is estimated from the cubic Hermite interpolant of ``g`` along the
-    trial step and refined by `n_locate` steps from the same start (Newton on the step length,
-    with ``dg/dt = ∇g · q'``). The step ends just short of the surface (1e-7 of the change
-    of ``g`` over the step, so no stage of the located step lands on the far side when
-    the field jumps there) and an explicit Euler step of twice that distance crosses it.
-    The next iteration starts there, towards the same grid point.
+    Every iteration takes exactly one eighth-order step from the current state, so that under
+    `jax.vmap` no lane waits on another's event location. A lane in normal mode steps to
+    the next grid point. If a switch function changes sign over that step, the lane goes
+    into locating mode (the state stays where it is). Its first located step has the length
+    given by the root of the cubic Hermite interpolant of ``g`` along the trial step. Each
+    further one is a Newton update of the length from the previous one, with
+    ``dg/dt = ∇g · q'``, `n_locate` located steps in all. The located steps aim at 1e-7 of the
+    change of ``g`` over the trial step short of the surface, so that no stage of the last
+    one lands on the far side where the field jumps. An explicit Euler step of twice the
+    remaining distance then crosses the surface. The lane returns to normal mode towards
+    the same grid point.
     """
     n = system.ndof
     period = system.period(omega)
     spp = options.samples_per_period
+    n_locate = options.n_locate
     per_sample = jnp.maximum(-(-options.steps_per_period // spp), jnp.ceil(period / (spp * options.max_step))).astype(
         int
     )
     h = period / (spp * per_sample)
+    n_samples = options.n_record * spp
+    k_rec = (jnp.round(n_transient) * spp * per_sample).astype(int)
+    k_end = k_rec + n_samples * per_sample
     field = lambda t, y: system.vector_field(t, y, omega)
+    n_switch = jax.eval_shape(lambda q: jnp.atleast_1d(system.switch_functions(q)), y0[:n]).shape[0]
 
     def switches(y):
-        g, dg = jax.jvp(system.switch_functions, (y[:n],), (y[n:],))
-        return jnp.atleast_1d(g), jnp.atleast_1d(dg)
+        if not n_switch:  # no switch surfaces: a constant function that never changes sign
+            return jnp.ones(1), jnp.zeros(1)
+        g, dg = jax.jvp(lambda q: jnp.atleast_1d(system.switch_functions(q)), (y[:n],), (y[n:],))
+        return g, dg
 
     def iterate(state):
-        k, t, y, n_iter, result = state
+        k, t, y, mode, s, j, target, n_iter, result = state
         t_next = (k + 1) * h
         hh = t_next - t
+        s_eval = jnp.where(mode == 0, hh, s)
         k1 = field(t, y)
-        y_trial = _rk8_step(field, t, y, k1, hh)
         g0, d0 = switches(y)
-        g1, d1 = switches(y_trial)
-        crossed = (g0 >= 0) != (g1 >= 0)
-        theta = jnp.where(crossed, _hermite_root(g0, hh * d0, g1, hh * d1), jnp.inf)
-        j = jnp.argmin(theta)
-        any_cross = jnp.any(crossed)
-        # Aim just short of the surface, on the side the step starts from.
-        target = jnp.where(g0[j] >= 0, 1.0, -1.0) * 1e-7 * jnp.abs(g1[j] - g0[j])
-        s = jnp.where(any_cross, theta[j], 1.0) * hh
-        for _ in range(options.n_locate - 1):
-            ys = _rk8_step(field, t, y, k1, s)
-            gs, ds = switches(ys)
-            s = jnp.clip(s - (gs[j] - target) / jnp.where(ds[j] != 0, ds[j], 1.0), 0.0, hh)
-        ys = _rk8_step(field, t, y, k1, s)
-        gs, ds = switches(ys)
-        # Euler across: twice the remaining distance (and at least a few ulps of t).
-        dt_cross = 2 * jnp.abs(gs[j]) / jnp.maximum(jnp.abs(ds[j]), 1e-300) + 1e-14 * (1 + jnp.abs(t))
+        ye = _rk8_step(field, t, y, k1, s_eval)
+        ge, de = switches(ye)
+
+        # Normal mode: does the step to the grid point cross a switch surface?
+        crossed = (g0 >= 0) != (ge >= 0)
+        theta = jnp.where(crossed, _hermite_root(g0, hh * d0, ge, hh * de), jnp.inf)
+        j_first = jnp.argmin(theta)
+        cross = (mode == 0) & jnp.any(crossed)
+        gap = 1e-7 * jnp.abs(ge[j_first] - g0[j_first])
+        # Locating mode: Newton on the step length, or (last one) land and cross.
+        newton = jnp.clip(s - (ge[j] - target) / jnp.where(de[j] != 0, de[j], 1.0), 0.0, hh)
+        # Land when Newton has converged to within half the gap (on the near side), or after
+        # n_locate located steps.
+        landing = (mode >= 1) & ((mode == n_locate) | (jnp.abs(ge[j] - target) <= 0.5 * jnp.abs(target)))
+        dt_cross = 2 * jnp.abs(ge[j]) / jnp.maximum(jnp.abs(de[j]), 1e-300) + 1e-14 * (1 + jnp.abs(t))
         dt_cross = jnp.minimum(dt_cross, hh - s)
-        y_land = ys + dt_cross * field(t + s, ys)
+        y_land = ye + dt_cross * field(t + s, ye)
         t_land = t + s + dt_cross
-        arrive = ~any_cross | (t_land >= t_next)
-        y_new = jnp.where(any_cross, y_land, y_trial)
-        t_new = jnp.where(arrive, t_next, t_land)
+
+        step_done = ((mode == 0) & ~cross) | landing
+        arrive = ((mode == 0) & ~cross) | (landing & (t_land >= t_next))
+        y_new = jnp.where(landing, y_land, jnp.where(step_done, ye, y))
+        t_new = jnp.where(arrive, t_next, jnp.where(landing, t_land, t))
         k_new = jnp.where(arrive, k + 1, k)
+        mode_new = jnp.where(cross, 1, jnp.where(landing | (mode == 0), 0, mode + 1))
+        s_new = jnp.where(cross, jnp.clip(theta[j_first] * hh, 0.0, hh), newton)
+        j_new = jnp.where(cross, j_first, j)
+        target_new = jnp.where(cross, jnp.where(g0[j_first] >= 0, gap, -gap), target)
+
         ok = jnp.all(jnp.isfinite(y_new))
         result = dfx.RESULTS.where(ok, result, dfx.RESULTS.nonfinite)
         y_new = jnp.where(ok, y_new, y)
-        return k_new, t_new, y_new, n_iter + 1, result
+        return k_new, t_new, y_new, mode_new, s_new, j_new, target_new, n_iter + 1, result
 
     def advance(state, k_target):
         def going(st):
-            k, _, _, n_iter, result = st
+            k, *_, n_iter, result = st
             return (k < k_target) & (n_iter < options.max_steps) & (result == dfx.RESULTS.successful)
 
-        st = jax.lax.while_loop(going, iterate, state)
-        k, _, _, n_iter, result = st
-        result = dfx.RESULTS.where(
-            (k >= k_target) | (result != dfx.RESULTS.successful), result, dfx.RESULTS.max_steps_reached
-        )
-        return st[:4] + (result,)
+        return jax.lax.while_loop(going, iterate, state)
 
-    k_rec = (jnp.round(n_transient) * spp * per_sample).astype(int)
-    state = (jnp.asarray(0), jnp.asarray(0.0, float), y0, jnp.asarray(0), dfx.RESULTS.successful)
-    state = advance(state, k_rec)
+    def sample(state, k_target):
+        state = advance(state, k_target)
+        return state, state[2]
 
-    def sample(st, i):
-        return advance(st, k_rec + (i + 1) * per_sample), st[2]
-
-    n_samples = options.n_record * spp
-    state, ys = jax.lax.scan(sample, state, jnp.arange(n_samples))
+    # One scan: to the end of the transient, then from sample to sample (the lanes of a
+    # vmap wait for each other only at the sample times); the last state is the end state.
+    zero = jnp.zeros((), float)
+    i0 = jnp.asarray(0)
+    state = (i0, zero, y0, i0, zero, i0, zero, i0, dfx.RESULTS.successful)
+    targets = k_rec + jnp.arange(n_samples + 1) * per_sample
+    (k, _, y_end, *_, n_iter, result), ys = jax.lax.scan(sample, state, targets)
+    result = dfx.RESULTS.where((k >= k_end) | (result != dfx.RESULTS.successful), result, dfx.RESULTS.max_steps_reached)
     ts = n_transient * period + jnp.arange(n_samples) * (period / spp)
-    return ts, ys, state[2], state[4], state[3]
+    return ts, ys[:-1], y_end, result, n_iter
 
 
 @eqx.filter_jit
