@@ -1,10 +1,16 @@
-"""Every chapter 3-4 study in --quick mode: summary keys and physically meaningful facts."""
+"""The studies: the registry, every chapter 3-4 study in --quick mode against the text's numbers
+and the stated conclusions, and the stored full-run summaries behind studies/README.md."""
 
 import json
+import pathlib
 
+import numpy as np
 import pytest
 
-from hypoidjax.studies import run_study
+from hypoidjax.studies import STUDIES, get_study, run_study, study_names
+
+
+RESULTS = pathlib.Path(__file__).resolve().parents[1] / "studies" / "results"
 
 
 def _run(name, tmp_path):
@@ -15,6 +21,24 @@ def _run(name, tmp_path):
     return s
 
 
+def _full(name) -> dict:
+    return json.loads((RESULTS / name / "summary.json").read_text())
+
+
+def test_registry():
+    names = study_names()
+    assert len(names) == len(set(names)) == len(STUDIES)
+    for s in STUDIES:
+        assert s.NAME.replace("-", "_") == s.__name__.rsplit(".", 1)[-1]
+        assert s.DESCRIPTION and "\n" not in s.DESCRIPTION and callable(s.run)
+        assert get_study(s.NAME) is s
+    with pytest.raises(ValueError, match="unknown study 'ch9-nothing'; expected one of: ch3-validation"):
+        get_study("ch9-nothing")
+    # Every registered study has its full-run summary.
+    assert sorted(p.name for p in RESULTS.iterdir() if (p / "summary.json").exists()) == sorted(names)
+
+
+@pytest.mark.slow
 def test_ch3_validation(tmp_path):
     s = _run("ch3-validation", tmp_path)
     tp = s["turning_points"]
@@ -25,16 +49,12 @@ def test_ch3_validation(tmp_path):
     assert s["hbm_vs_ni"]["n"] >= 5 and s["hbm_vs_ni"]["median_rel_rms_error"] < 0.01
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "name,checks",
-    [
-        ("ch3-radii-variation", ["superharmonic_3_rises"]),
-        ("ch3-stiffness-variation", ["primary_peak_omega_rises"]),
-        ("ch3-radii-asymmetry", []),
-        ("ch3-stiffness-asymmetry", ["only_double_sided_range_affected"]),
-    ],
+    [("ch3-radii-variation", ["superharmonic_3_rises"]), ("ch3-stiffness-variation", ["primary_peak_omega_rises"])],
 )
-def test_ch3_families(tmp_path, name, checks):
+def test_ch3_variation_families(tmp_path, name, checks):
     s = _run(name, tmp_path)
     assert len(s["cases"]) == 5
     for c in s["cases"].values():
@@ -44,6 +64,44 @@ def test_ch3_families(tmp_path, name, checks):
         assert s["checks"][k], (k, s["checks"])
 
 
+def _peak_omegas(s):
+    return np.array([c["peak"]["omega"] for c in s["cases"].values()])
+
+
+@pytest.mark.slow
+def test_ch3_radii_asymmetry_conclusions(tmp_path):
+    """Fig 3.5. Text: only the double-sided range is affected; the peak frequency rises with rp = rg.
+
+    In the model (g switches at x̃ = 0, eq 3.18b) single-sided motions that enter the backlash
+    change too: the first claim is false, the second holds.
+    """
+    s = _run("ch3-radii-asymmetry", tmp_path)
+    r = s["max_reference_residual"]  # largest symmetric-model residual of the rp = rg != 1 solutions
+    assert r["outside_backlash"] < 1e-6  # x̃ > 0 throughout: identical to the symmetric case
+    assert r["inside_backlash"] > 1e-3  # -1 < x̃min < 0: different (measured 7.8e-3)
+    assert r["coast_contact"] > 1e-2
+    assert not s["checks"]["only_double_sided_range_affected"]
+    assert np.all(np.diff(_peak_omegas(s)) > 0.01)  # 0.779 ... 0.870 at R = 8
+    first_folds = [c["turning_points"][0] for c in s["cases"].values()]
+    assert np.ptp(first_folds) < 1e-4  # contact loss (x̃ = 1) does not see the asymmetry
+
+
+@pytest.mark.slow
+def test_ch3_stiffness_asymmetry_conclusions(tmp_path):
+    """Fig 3.7. Text: only the double-sided range is affected (holds: k acts only beyond x̃ = -1);
+    the peak frequency rises with rk (holds); rk = 0.25, 0.5 have stable double-sided solutions
+    and no jump (false: both have unstable double-sided solutions and rk = 0.5 keeps its fold pair)."""
+    s = _run("ch3-stiffness-asymmetry", tmp_path)
+    r = s["max_reference_residual"]
+    assert r["outside_backlash"] < 1e-8 and r["inside_backlash"] < 1e-8 and r["coast_contact"] > 1e-2
+    assert s["checks"]["only_double_sided_range_affected"]
+    assert np.all(np.diff(_peak_omegas(s)) > 0.05)
+    cases = list(s["cases"].values())
+    assert [c["double_sided_all_stable"] for c in cases[:2]] == [False, False]
+    assert len(cases[0]["turning_points"]) == 2 and len(cases[1]["turning_points"]) == len(cases[2]["turning_points"])
+
+
+@pytest.mark.slow
 def test_ch4_baseline(tmp_path):
     s = _run("ch4-baseline", tmp_path)
     assert set(s["classes"]) == {"0.45", "0.95", "1.18", "1.61", "1.75"}
@@ -58,14 +116,28 @@ def test_ch4_baseline(tmp_path):
     assert s["period2"], "no period-2 branch found"
 
 
+def _assert_jumps_match(summary, tol):
+    for case, text in summary["text_jumps"].items():
+        ours = np.asarray(summary["jumps"][case])
+        if text is None:  # the text: period 1 and 2 only, no numbers
+            assert not summary["cases"][case]["aperiodic_motion"], case
+            continue
+        assert summary["cases"][case]["aperiodic_motion"], case
+        for t in text:
+            assert np.min(np.abs(ours - t)) <= tol, (case, t, ours.tolist())
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ch4-load", "ch4-te"])
-def test_ch4_jumps(tmp_path, name):
+def test_ch4_jumps_match_the_text(tmp_path, name):
+    """Each jump the text gives (Figs 4.8-4.11) has a class change of our NI sweep up within half
+    the quick step (0.05) plus 0.025; the cases without numbers show no chaos, as the text says."""
     s = _run(name, tmp_path)
-    assert set(s["jumps"]) == set(s["text_jumps"])
-    for j in s["jumps"].values():
-        assert j == sorted(j) and len(j) >= 1
+    assert s["jump_tolerance"] == pytest.approx(0.05)
+    _assert_jumps_match(s, 0.05)
 
 
+@pytest.mark.slow
 def test_ch4_existence(tmp_path):
     s = _run("ch4-existence", tmp_path)
     for fam in ("load", "te"):
@@ -78,6 +150,7 @@ def test_ch4_existence(tmp_path):
     assert s["checks"]["subharmonic_shrinks_with_load"]
 
 
+@pytest.mark.slow
 def test_ch3_text_parameters_points_to_the_half_load_case(tmp_path):
     s = _run("ch3-text-parameters", tmp_path)
     best, base = s["best_match"], s["baseline"]
@@ -85,3 +158,26 @@ def test_ch3_text_parameters_points_to_the_half_load_case(tmp_path):
     assert base["max_rel_error_vs_text"] > 0.2
     # Contact loss of the linear response is the first fold to within 0.06 in Ω.
     assert abs(base["linear_contact_loss"] - base["folds"][0]) < 0.06
+
+
+def test_full_run_jumps_match_the_text():
+    """The stored full runs (ΔΩ = 0.01) behind studies/README.md: every text jump within 0.03."""
+    for name in ("ch4-load", "ch4-te"):
+        s = _full(name)
+        assert not s["quick"]
+        for case, text in s["text_jumps"].items():
+            for t in text or ():
+                assert np.min(np.abs(np.asarray(s["jumps"][case]) - t)) <= 0.03, (name, case, t)
+
+
+def test_full_run_asymmetry_conclusions():
+    """The stored full runs (R = 16) support what studies/README.md says about Figs 3.5 and 3.7."""
+    radii, stiff = _full("ch3-radii-asymmetry"), _full("ch3-stiffness-asymmetry")
+    assert not radii["quick"] and not stiff["quick"]
+    for s in (radii, stiff):
+        assert s["checks"]["branches_complete"] and s["checks"]["primary_peak_omega_rises"]
+    assert not radii["checks"]["only_double_sided_range_affected"]
+    assert radii["max_reference_residual"]["outside_backlash"] < 1e-6
+    assert radii["max_reference_residual"]["inside_backlash"] > 1e-3
+    assert stiff["checks"]["only_double_sided_range_affected"]
+    assert not stiff["checks"]["soft_cases_double_sided_stable"]

@@ -9,10 +9,9 @@ test suite runs (seconds to a few minutes); the full runs give the numbers in
     hypoidjax study NAME --out DIR [--quick]
 """
 
-import json
-import pathlib
 from types import ModuleType
 
+from ..io import prepare_output_dir, write_json
 from . import (
     ch3_radii_asymmetry,
     ch3_radii_variation,
@@ -68,12 +67,12 @@ def get_study(name: str) -> ModuleType:
 def run_study(name: str, out, quick: bool = False) -> dict:
     """Run study `name` into the folder `out` (created if missing) and return its summary.
 
-    Writes ``summary.json`` from the returned summary if the study did not write it itself.
+    The folder is checked before any computation ([`hypoidjax.io.prepare_output_dir`][]);
+    ``summary.json`` is written from the returned summary if the study did not write it itself.
     """
     study = get_study(name)
-    out = pathlib.Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_output_dir(out)
     summary = study.run(out, quick=quick)
     if not (out / "summary.json").exists():
-        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+        write_json(out / "summary.json", summary)
     return summary

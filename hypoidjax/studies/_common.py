@@ -1,11 +1,11 @@
 """Shared pieces of the chapter 3-4 studies (not a study itself: the name starts with '_')."""
 
-import json
 import pathlib
 
 import numpy as np
 
 import hypoidjax as hj
+from hypoidjax.io import write_csv, write_json
 from hypoidjax.plotting import branches as bplot
 
 
@@ -63,12 +63,9 @@ def rms_on_grid(d, grid):
     return np.interp(grid, w[:stop], r[:stop], left=np.nan, right=np.nan)
 
 
-def write_csv(path, rows: list[dict]):
-    keys = list(rows[0])
-    with open(path, "w") as f:
-        f.write(",".join(keys) + "\n")
-        for r in rows:
-            f.write(",".join(str(r[k]) for k in keys) + "\n")
+def write_table(path, columns: list[str], rows):
+    """CSV of `rows` given as sequences in the order of `columns` (atomic, `hypoidjax.io.write_csv`)."""
+    return write_csv(path, (dict(zip(columns, r)) for r in rows), columns=columns)
 
 
 def branch_rows(name, branch):
@@ -97,7 +94,8 @@ def family(out: pathlib.Path, quick: bool, names: list[str], labels: list[str], 
 
 
 def dump(out, summary: dict) -> dict:
-    (pathlib.Path(out) / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    """Write `summary` to ``out/summary.json`` and return it."""
+    write_json(pathlib.Path(out) / "summary.json", summary)
     return summary
 
 

@@ -21,7 +21,7 @@ VALUES = (0.25, 0.5, 1.0, 2.0, 4.0)
 def run(out: pathlib.Path, quick: bool = False) -> dict:
     names = [f"ch3-stiffness-asymmetry-{r}" for r in VALUES]
     labels = [f"rk = {r}" for r in VALUES]
-    _, facts, checks = asymmetry_run(
+    _, facts, checks, worst = asymmetry_run(
         out, quick, names, labels, "Fig 3.7: stiffness asymmetry", "ch3-stiffness-asymmetry"
     )
     soft = [facts[n] for n in names[:2]]
@@ -35,6 +35,7 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         quick=quick,
         cases=facts,
         checks=checks,
+        max_reference_residual=worst,
         text="only double-sided range affected; frequency rises with rk; rk = 0.25, 0.5: double-sided stable, no jump",
     )
     return bf.dump(out, summary)

@@ -13,8 +13,6 @@ switch, whose flow map contains every jump (the saltation terms the text drops).
     hypoidjax study ch3-switch-points --out DIR [--quick]
 """
 
-import csv
-import json
 import pathlib
 
 import equinox as eqx
@@ -22,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import hypoidjax as hj
+from hypoidjax.io import write_csv, write_json
 from hypoidjax.presets import baseline_pair
 
 
@@ -70,21 +69,10 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
                     unstable_fraction=float(np.mean(~d["stable"])),
                 )
             )
-    with open(out / "switch_points.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["ratio", "convention", "side_switch", "g_switch", "peak_omega", "peak_rms", "folds"])
-        for row in rows:
-            w.writerow(
-                [
-                    row["ratio"],
-                    row["convention"],
-                    row["side_switch"],
-                    row["g_switch"],
-                    f"{row['peak_omega']:.6f}",
-                    f"{row['peak_rms']:.6f}",
-                    " ".join(map(str, row["folds"])),
-                ]
-            )
+    cols = ["ratio", "convention", "side_switch", "g_switch", "peak_omega", "peak_rms"]
+    write_csv(
+        out / "switch_points.csv", [{**{k: r[k] for k in cols}, "folds": " ".join(map(str, r["folds"]))} for r in rows]
+    )
 
     fig, axes = plt.subplots(1, len(ratios), figsize=(6 * len(ratios), 4), squeeze=False)
     for ax, ratio in zip(axes[0], ratios):
@@ -150,21 +138,8 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
                 stable_flow=bool(mu_flow <= 1 + 1e-6),
             )
         )
-    with open(out / "floquet_check.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["omega", "impact", "max_mu_hbm", "max_mu_flow", "max_mu_flow_sharp", "stable_hbm", "stable_flow"])
-        for ck in checks:
-            w.writerow(
-                [
-                    f"{ck['omega']:.6f}",
-                    ck["impact"],
-                    f"{ck['max_mu_hbm']:.6f}",
-                    f"{ck['max_mu_flow']:.6f}",
-                    f"{ck['max_mu_flow_sharp']:.6f}",
-                    ck["stable_hbm"],
-                    ck["stable_flow"],
-                ]
-            )
+    cols = ["omega", "impact", "max_mu_hbm", "max_mu_flow", "max_mu_flow_sharp", "stable_hbm", "stable_flow"]
+    write_csv(out / "floquet_check.csv", [{k: ck[k] for k in cols} for ck in checks])
 
     def spread(ratio, key):
         vals = [row[key] for row in rows if row["ratio"] == ratio]
@@ -184,5 +159,5 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         "stability_agreement": all(ck["stable_hbm"] == ck["stable_flow"] for ck in checks),
         "text": "The text switches k, c, λ at x̃ = -1 and g at x̃ = 0 and drops the saltation terms.",
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary)
     return summary

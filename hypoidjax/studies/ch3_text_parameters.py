@@ -11,13 +11,12 @@ is coarse and fixed in advance.
     hypoidjax study ch3-text-parameters --out DIR [--quick]
 """
 
-import csv
-import json
 import pathlib
 
 import numpy as np
 
 import hypoidjax as hj
+from hypoidjax.io import write_csv, write_json
 from hypoidjax.presets import baseline_pair
 
 
@@ -60,22 +59,12 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
                     max_rel_error_vs_text=err,
                 )
             )
-    with open(out / "scan.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["Tp", "e3", "fold_1", "fold_2", "peak_omega", "linear_contact_loss", "max_rel_error_vs_text"])
-        for row in rows:
-            fo = (row["folds"] + [None, None])[:2]
-            w.writerow(
-                [
-                    row["Tp"],
-                    row["e3"],
-                    fo[0],
-                    fo[1],
-                    f"{row['peak_omega']:.5f}",
-                    f"{row['linear_contact_loss']:.4f}",
-                    row["max_rel_error_vs_text"],
-                ]
-            )
+    cols = ["Tp", "e3", "peak_omega", "linear_contact_loss", "max_rel_error_vs_text"]
+    table = [
+        {**{k: r[k] for k in cols}, "fold_1": (r["folds"] + [None])[0], "fold_2": (r["folds"] + [None, None])[1]}
+        for r in rows
+    ]
+    write_csv(out / "scan.csv", table, columns=["Tp", "e3", "fold_1", "fold_2", *cols[2:]])
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -101,5 +90,5 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         best_match=best,
         scan=rows,
     )
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary)
     return summary

@@ -9,6 +9,7 @@ import pathlib
 import numpy as np
 
 import hypoidjax as hj
+from hypoidjax.io import write_csv
 from hypoidjax.plotting import branches as bplot
 
 from . import _common as bf
@@ -57,9 +58,9 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         bplot.ni_points(ax[k, 0], down.omega, down.rms if q == "rms" else down.mean, "NI sweep down", color="C3")
     ax[0, 0].set_title("Fig 3.3: baseline, HBM vs NI")
     bplot.save(fig, out / "fig3_3.png")
-    bf.write_csv(out / "hbm.csv", bf.branch_rows("ch3-baseline", br))
-    bf.write_csv(out / "ni_up.csv", up.rows())
-    bf.write_csv(out / "ni_down.csv", down.rows())
+    write_csv(out / "hbm.csv", bf.branch_rows("ch3-baseline", br))
+    write_csv(out / "ni_up.csv", up.rows())
+    write_csv(out / "ni_down.csv", down.rows())
     facts = bf.branch_facts(br)
     # The text's three numbers do not fit Table 3.1 (contact loss must begin near Ω = 0.52 there);
     # they fit the same model at T̃p = 0.5 (README, "What we measured").

@@ -10,6 +10,7 @@ import pathlib
 import numpy as np
 
 import hypoidjax as hj
+from hypoidjax.io import write_csv
 from hypoidjax.plotting import branches as bplot
 
 from . import _common as bf
@@ -114,8 +115,8 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         rows += bf.branch_rows(f"period-2-{k}", b)
     if p3:
         rows += bf.branch_rows("period-3", p3)
-    bf.write_csv(out / "branches.csv", rows)
-    bf.write_csv(out / "sweep_up.csv", sweep.rows())
+    write_csv(out / "branches.csv", rows)
+    write_csv(out / "sweep_up.csv", sweep.rows())
     hbm_stable = {}
     for w in (0.45, 0.95, 1.18, 1.61, 1.75):
         st = {}

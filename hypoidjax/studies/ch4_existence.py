@@ -9,6 +9,8 @@ import pathlib
 
 import numpy as np
 
+from hypoidjax.io import write_csv
+
 from . import _common as bf
 
 
@@ -65,7 +67,7 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
             ni_check=[m["ni_check"] for m in maps],
         )
     bplot.save(fig, out / "fig4_12_13.png")
-    bf.write_csv(out / "ni_classes.csv", rows)
+    write_csv(out / "ni_classes.csv", rows)
     w = lambda n, key: summary[n][key]
     summary["checks"] = {
         # Text: ranges shrink as the load rises (4.12) and grow with the TE (4.13).

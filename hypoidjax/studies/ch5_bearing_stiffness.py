@@ -9,8 +9,6 @@
   (see `hypoidjax._components.bearing.calibrate_to_band`), applied unchanged to bearings 2-4.
 """
 
-import csv
-import json
 import pathlib
 
 import matplotlib.pyplot as plt
@@ -18,6 +16,9 @@ import numpy as np
 
 import hypoidjax  # noqa: F401
 from hypoidjax._components.bearing import TABLE_5_1_BEARINGS, calibrate_to_band, kxx_over_angle, table_bearing
+from hypoidjax.io import write_json
+
+from ._common import write_table
 
 
 NAME = "ch5-bearing-stiffness"
@@ -45,10 +46,7 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
             rows += [(i, model, float(a), float(v)) for a, v in zip(ang, k)]
             summary[model][str(i)] = _stats(k)
             curves[i, model] = (ang, k)
-    with (out / "bearing_stiffness.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["bearing", "model", "angle_deg", "kxx"])
-        w.writerows(rows)
+    write_table(out / "bearing_stiffness.csv", ["bearing", "model", "angle_deg", "kxx"], rows)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharex=True)
     for ax, model in zip(axes, ("iso_axial", "calibrated")):
         for i in TABLE_5_1_BEARINGS:
@@ -77,5 +75,5 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         **cal,
     }
     summary["text"] = {"1": {"min": 2510e6, "max": 2550e6}}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary)
     return summary

@@ -7,8 +7,6 @@ bearing), ``support_over_pass.png`` and ``summary.json``. Models as in ch5-beari
 ``iso_axial`` (constant in time) and ``calibrated`` (time-varying).
 """
 
-import csv
-import json
 import pathlib
 
 import matplotlib.pyplot as plt
@@ -17,6 +15,9 @@ import numpy as np
 import hypoidjax  # noqa: F401
 from hypoidjax._components.bearing import calibrate_to_band
 from hypoidjax._components.shaft import DEFAULT_SHAFT_DIAMETER, shaft_assembly_example
+from hypoidjax.io import write_json
+
+from ._common import write_table
 
 
 NAME = "ch5-support-stiffness"
@@ -75,20 +76,19 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     fig.tight_layout()
     fig.savefig(out / "support_over_pass.png", dpi=120)
     plt.close(fig)
-    (out / "support_matrices.json").write_text(
-        json.dumps(
-            {
-                "units": "N/m (translations), N (translation-rotation), N m/rad (rotations); order x, y, z, "
-                "thx, thy, thz; spin (thz) row and column zero (free spin)",
-                **matrices,
-            },
-            indent=1,
-        )
+    write_json(
+        out / "support_matrices.json",
+        {
+            "units": "N/m (translations), N (translation-rotation), N m/rad (rotations); order x, y, z, "
+            "thx, thy, thz; spin (thz) row and column zero (free spin)",
+            **matrices,
+        },
     )
-    with (out / "support_over_pass.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["body", "model", "shaft_angle_deg"] + [f"k_{lab}{lab}" for lab in LABELS[:5]])
-        w.writerows(rows)
+    write_table(
+        out / "support_over_pass.csv",
+        ["body", "model", "shaft_angle_deg"] + [f"k_{lab}{lab}" for lab in LABELS[:5]],
+        rows,
+    )
     summary["assumptions"] = {
         "shaft": f"solid steel shaft, diameters {DEFAULT_SHAFT_DIAMETER} m (not given by the text), "
         "Timoshenko elements, 4 per span; spans reference->near bearing->far bearing "
@@ -98,5 +98,5 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         "spin": "all spin DOFs removed before condensation (decoupled exactly); zero spin row/column",
         **cal,
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary)
     return summary

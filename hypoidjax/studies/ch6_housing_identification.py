@@ -16,8 +16,6 @@ Writes ``poles.csv`` (mode, identified noise-free, truth, identified noisy), ``f
 ``summary.json``.
 """
 
-import csv
-import json
 import pathlib
 
 import matplotlib.pyplot as plt
@@ -26,6 +24,9 @@ import numpy as np
 import hypoidjax as hj
 from hypoidjax._components import housing as hs
 from hypoidjax._components.modal_id import _pole_props
+from hypoidjax.io import write_json
+
+from ._common import write_table
 
 
 NAME = "ch6-housing-identification"
@@ -79,20 +80,16 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         fc, zc = float(clean.model.frequencies_hz[r]), float(clean.model.zeta[r])
         fn, zn = float(noisy.model.frequencies_hz[r]), float(noisy.model.zeta[r])
         rows.append([r + 1, fc, zc, true_f[r], true_z[r], fn, zn])
-    with open(out / "poles.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(
-            [
-                "mode",
-                "freq_hz",
-                "damping_ratio",
-                "true_freq_hz",
-                "true_damping_ratio",
-                "noisy_freq_hz",
-                "noisy_damping_ratio",
-            ]
-        )
-        w.writerows(rows)
+    cols = [
+        "mode",
+        "freq_hz",
+        "damping_ratio",
+        "true_freq_hz",
+        "true_damping_ratio",
+        "noisy_freq_hz",
+        "noisy_damping_ratio",
+    ]
+    write_table(out / "poles.csv", cols, rows)
 
     rec = {}
     for name, idn in (("noise_free", clean), ("noisy", noisy)):
@@ -188,5 +185,5 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
             float(100 * noisy.model.zeta.max()),
         ],
     )
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary)
     return summary

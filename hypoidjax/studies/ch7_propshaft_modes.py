@@ -12,8 +12,6 @@ Writes ``modes.csv`` (theory, radius, boundary, mode, freq_hz), ``cb_convergence
 ``fifth_bending.png``, ``cb_convergence.png``, ``mode_shapes.png`` and ``summary.json``.
 """
 
-import csv
-import json
 import pathlib
 
 import matplotlib.pyplot as plt
@@ -22,6 +20,9 @@ import scipy.linalg
 
 import hypoidjax as hj
 from hypoidjax._components.propshaft import BOUNDARY_CONDITIONS, TEXT_FIFTH_BENDING_HZ
+from hypoidjax.io import write_json
+
+from ._common import write_table
 
 
 NAME = "ch7-propshaft-modes"
@@ -53,10 +54,7 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
                 f = np.asarray(shaft.bending_frequencies(bc, n_modes=5))
                 rows += [[theory, reading, bc, m + 1, float(f[m])] for m in range(5)]
                 fifth[f"{theory}/{reading}/{bc}"] = float(f[4])
-    with open(out / "modes.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["theory", "radius", "boundary", "mode", "freq_hz"])
-        w.writerows(rows)
+    write_table(out / "modes.csv", ["theory", "radius", "boundary", "mode", "freq_hz"], rows)
     best = min(fifth, key=lambda k: abs(fifth[k] - TEXT_FIFTH_BENDING_HZ))
 
     # Craig-Bampton convergence (Timoshenko, outer radius; far end free as in the text).
@@ -70,10 +68,7 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         fr = np.full(5, np.nan)
         fr[: min(5, w.size)] = w[:5]
         conv.append([k] + fr.tolist())
-    with open(out / "cb_convergence.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["n_modes"] + [f"f{m}_hz" for m in range(1, 6)])
-        w.writerows(conv)
+    write_table(out / "cb_convergence.csv", ["n_modes"] + [f"f{m}_hz" for m in range(1, 6)], conv)
     conv = np.array(conv)
     rel = np.abs(conv[:, 1:] / full - 1)
 
@@ -133,5 +128,5 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         ),
         boundary_convention="A-B: A = far end of section 1 (node 0), B = end joined to the pinion",
     )
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary)
     return summary
