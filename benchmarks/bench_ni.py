@@ -1,19 +1,25 @@
-"""Benchmark: the baseline NI sweep against scipy LSODA per point (equal accuracy) and against
-the HBM branch over the same range. Prints the ratios measured in this run.
+"""Benchmark: batched fixed-step NI (``solver="rk8-switch"``) against scipy LSODA per point at
+equal accuracy, sequential and batched, and the chapter-4 bifurcation diagram end to end.
+Prints the ratios measured in this run.
 
-    python benchmarks/bench_ni.py              # 24 Ω points x 400 periods (ratios per point)
-    python benchmarks/bench_ni.py --points 231 # the issue's full 231-point sweep
+    python benchmarks/bench_ni.py                          # 64 Ω x 2 initial states
+    python benchmarks/bench_ni.py --omegas 400 --ics 3     # the chapter-4 diagram
 
-Equal accuracy: both integrators are measured against the event-restarted DOP853 reference
-(rtol 1e-12, `hypoidjax.scipy_reference`) over 20 periods on the Ω = 0.95 attractor, and
-LSODA gets the loosest tolerance of a ladder whose error is not larger than ours. scipy
-integrates a plain NumPy/`math` right-hand side of eq 3.31a (no JAX dispatch per call), so
-the comparison is not handicapped by call overhead. All timings exclude compilation (a
-warm-up call of the same shapes runs first).
+Equal accuracy: every integrator is measured against the event-restarted DOP853 reference
+(rtol 1e-12, ``tests/reference.py``) over 20 periods on the Ω = 0.95 attractor (60 switch
+crossings); LSODA gets the loosest tolerance of a ladder whose error is not larger than
+ours, or its most accurate one when none is (then LSODA is compared at a lower accuracy
+than ours, and the ratio is a lower bound). scipy integrates a plain NumPy/`math`
+right-hand side of eq 3.31a (no JAX dispatch per call). Each point integrates the same
+periods (transient plus record, samples in the record) in every method. Times are wall
+clock and process CPU time (the CPU ratio is the fairer one on a shared machine: XLA may
+use both cores, LSODA one); compilation is reported separately.
 """
 
 import argparse
 import math
+import pathlib
+import sys
 import time
 
 import jax
@@ -22,6 +28,10 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import hypoidjax as hj
+
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+from reference import scipy_reference  # noqa: E402
 
 
 def numpy_rhs(pair, omega):
@@ -48,109 +58,121 @@ def numpy_rhs(pair, omega):
     return f
 
 
-def _time(f, repeat=1):
-    best = np.inf
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = f()
-        jax.block_until_ready(out)
-        best = min(best, time.perf_counter() - t)
-    return best, out
+def _timed(f):
+    """``(wall s, cpu s, result)`` of one call, blocking on JAX results."""
+    w, c = time.perf_counter(), time.process_time()
+    out = jax.block_until_ready(f())
+    return time.perf_counter() - w, time.process_time() - c, out
+
+
+def accuracy(pair, fast, n_ref=20, omega=0.95):
+    """Errors against the reference of ours (rk8-switch, Dopri8) and of LSODA per tolerance."""
+    T = 2 * np.pi / omega
+    y_att = np.asarray(hj.steady_state(pair, omega, n_transient=300, n_record=1, samples_per_period=1).y_final)
+    f_np = numpy_rhs(pair, omega)
+    vf = jax.jit(lambda t, y: pair.vector_field(t, y, omega))
+    for t_, y_ in ((0.3, np.array([1.3, 0.2])), (1.1, np.array([-1.4, -0.5])), (2.0, np.array([0.2, 0.9]))):
+        assert np.allclose(f_np(t_, y_), np.asarray(vf(t_, y_)), rtol=1e-12, atol=1e-12)
+    ts = np.arange(n_ref + 1) * T
+    ref, n_events = scipy_reference(f_np, y_att, ts, switches=[(0, 1.0), (0, -1.0)])
+    err = {}
+    for name, opts in (("rk8-switch", fast), ("dopri8", hj.IntegrationOptions())):
+        ss = hj.steady_state(pair, omega, y_att, opts, n_transient=0, n_record=n_ref, samples_per_period=1)
+        err[name] = float(np.abs(np.vstack([ss.y, ss.y_final[None]]) - ref).max())
+    lsoda = {}
+    for tol in (1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12):
+        sol = solve_ivp(f_np, (0, ts[-1]), y_att, method="LSODA", rtol=tol, atol=tol, t_eval=ts)
+        lsoda[tol] = float(np.abs(sol.y.T - ref).max())
+    return err, lsoda, n_events
+
+
+def lsoda_point(pair, omega, tol, n_transient, n_record, spp, y0):
+    f = numpy_rhs(pair, omega)
+    T = 2 * np.pi / omega
+    t_eval = n_transient * T + np.arange(n_record * spp + 1) * T / spp
+    sol = solve_ivp(f, (0, (n_transient + n_record) * T), y0, method="LSODA", rtol=tol, atol=tol, t_eval=t_eval)
+    assert sol.success, sol.message
+    return sol
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--points", type=int, default=24)
-    ap.add_argument("--periods", type=int, default=400)
-    ap.add_argument("--scipy-points", type=int, default=3)
-    ap.add_argument("--rtol", type=float, default=1e-9, help="our integrator tolerance (rtol = atol)")
+    ap.add_argument("--omegas", type=int, default=64, help="Ω points of the diagram (0.2 .. 2.5)")
+    ap.add_argument("--ics", type=int, default=2, help="initial states per Ω")
+    ap.add_argument("--transient", type=int, default=300, help="transient periods per point")
+    ap.add_argument("--record", type=int, default=24, help="recorded periods per point")
+    ap.add_argument("--samples", type=int, default=16, help="samples per recorded period")
+    ap.add_argument("--sequential", type=int, default=16, help="Ω points of the sequential sweep")
+    ap.add_argument("--scipy-points", type=int, default=4, help="Ω points LSODA is timed on")
     args = ap.parse_args()
 
     pair = hj.preset("ch3-baseline")
     print(f"devices: {jax.devices()}")
+    fast = hj.IntegrationOptions(
+        solver="rk8-switch", n_transient=args.transient, n_record=args.record, samples_per_period=args.samples
+    )
 
     # ---- accuracy: ours and LSODA against the event-restarted DOP853 reference
-    om, n_ref = 0.95, 20
-    T = 2 * np.pi / om
-    y_att = np.asarray(hj.steady_state(pair, om, n_transient=300, n_record=1, samples_per_period=1).y_final)
-    f_np = numpy_rhs(pair, om)
-    vf = jax.jit(lambda t, y: pair.vector_field(t, y, om))
-    for t_, y_ in ((0.3, np.array([1.3, 0.2])), (1.1, np.array([-1.4, -0.5])), (2.0, np.array([0.2, 0.9]))):
-        assert np.allclose(f_np(t_, y_), np.asarray(vf(t_, y_)), rtol=1e-12, atol=1e-12)
-    ts = np.arange(n_ref + 1) * T
-    ref, _ = hj.scipy_reference(f_np, y_att, ts, switches=[(0, 1.0), (0, -1.0)])
-    ss = hj.steady_state(
-        pair, om, y_att, n_transient=0, n_record=n_ref, samples_per_period=1, rtol=args.rtol, atol=args.rtol
-    )
-    err_ours = np.abs(np.vstack([ss.y, ss.y_final[None]]) - ref).max()
-    lsoda_tol, err_lsoda = None, None
-    for tol in (1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12):
-        sol = solve_ivp(f_np, (0, ts[-1]), y_att, method="LSODA", rtol=tol, atol=tol, t_eval=ts)
-        err = np.abs(sol.y.T - ref).max()
-        if err <= err_ours:
-            lsoda_tol, err_lsoda = tol, err
-            break
-        lsoda_tol, err_lsoda = tol, err
+    err, lsoda, n_events = accuracy(pair, fast)
+    matched = [tol for tol, e in lsoda.items() if e <= err["rk8-switch"]]
+    tol = matched[0] if matched else min(lsoda, key=lsoda.get)
+    print(f"accuracy, 20 periods at Ω=0.95 from the attractor ({n_events} crossings), max state error:")
     print(
-        f"accuracy over {n_ref} periods at Ω={om}: ours (Dopri8, rtol={args.rtol:g}) {err_ours:.2e}; "
-        f"LSODA rtol={lsoda_tol:g} {err_lsoda:.2e}"
+        f"  rk8-switch ({fast.steps_per_period} steps/period) {err['rk8-switch']:.1e}; "
+        f"dopri8 rtol 1e-10 {err['dopri8']:.1e}"
     )
+    print("  LSODA " + ", ".join(f"rtol=atol={t:g}: {e:.1e}" for t, e in lsoda.items()))
+    note = "equal or better accuracy" if matched else "LSODA's most accurate; still less accurate than ours"
+    print(f"  LSODA compared at rtol=atol={tol:g} ({note})")
 
-    # ---- our NI sweep
-    grid = np.linspace(0.2, 2.5, args.points)
-    n_t, n_r, spp = args.periods - 50, 50, 32
-    kw = dict(n_transient=n_t, n_record=n_r, samples_per_period=spp, rtol=args.rtol, atol=args.rtol)
-    hj.sequential_sweep(pair, grid[:2].copy() + 0.0, **kw, chunk_size=2)  # compile (chunk of 2)
-    t_ours, res = _time(lambda: hj.sequential_sweep(pair, grid, **kw, chunk_size=2).rms)
-    per_point_ours = t_ours / args.points
-    print(
-        f"ours: {args.points} points x {args.periods} periods in {t_ours:.2f} s ({per_point_ours * 1e3:.1f} ms/point)"
-    )
-
-    # ---- the same points batched (vmap over Ω, one initial state each: a bifurcation diagram)
-    y0s = jnp.array([[1.175, 0.0]])
-    try:
-        hj.bifurcation_diagram(pair, grid, y0s, **kw)  # compile
-        t_batch, _ = _time(lambda: hj.bifurcation_diagram(pair, grid, y0s, **kw).rms)
-        per_point_batch = t_batch / args.points
-        print(f"ours batched (vmap over Ω): {t_batch:.2f} s ({per_point_batch * 1e3:.1f} ms/point)")
-    except Exception as e:  # known issue: see the closing note of issue 3 part 1
-        per_point_batch = float("nan")
-        print(f"ours batched: FAILED ({type(e).__name__}: {str(e).splitlines()[0][:120]})")
-
-    # ---- scipy LSODA per point at equal accuracy (same periods, dense output at the same samples)
+    # ---- LSODA per point
     pts = np.linspace(0.2, 2.5, args.scipy_points)
-    t_sc = 0.0
+    w_sc = c_sc = 0.0
     for w in pts:
-        f = numpy_rhs(pair, w)
-        Tw = 2 * np.pi / w
-        t_eval = n_t * Tw + np.arange(n_r * spp) * Tw / spp
-        t0 = time.perf_counter()
-        sol = solve_ivp(
-            f, (0, args.periods * Tw), [1.175, 0.0], method="LSODA", rtol=lsoda_tol, atol=lsoda_tol, t_eval=t_eval
-        )
-        t_sc += time.perf_counter() - t0
-        assert sol.success
-    per_point_sc = t_sc / len(pts)
-    print(f"scipy LSODA (rtol={lsoda_tol:g}): {per_point_sc * 1e3:.1f} ms/point (mean of {len(pts)} points)")
-    print(f"RATIO scipy LSODA / ours per point, sequential sweep: {per_point_sc / per_point_ours:.1f}x (target >= 10x)")
+        dw, dc, _ = _timed(lambda: lsoda_point(pair, w, tol, args.transient, args.record, args.samples, [1.175, 0.0]))
+        w_sc, c_sc = w_sc + dw, c_sc + dc
+    w_sc, c_sc = w_sc / len(pts), c_sc / len(pts)
+    periods = args.transient + args.record
     print(
-        f"RATIO scipy LSODA / ours per point, batched diagram:  {per_point_sc / per_point_batch:.1f}x (target >= 10x)"
+        f"scipy LSODA: {w_sc * 1e3:.0f} ms wall, {c_sc * 1e3:.0f} ms cpu per point "
+        f"({periods} periods, mean of {len(pts)})"
     )
 
-    # ---- HBM branch over the same range (the lead's continuation)
-    if hasattr(hj, "continuation"):
-        hbm = lambda: hj.continuation(pair, 0.2, 2.5).rms
-        _time(hbm)  # compile
-        t_hbm, _ = _time(hbm, repeat=2)
-        full = per_point_ours * 231
-        print(f"HBM branch 0.2..2.5 (continuation defaults, with Floquet stability): {t_hbm:.2f} s")
-        print(
-            f"RATIO our NI sweep (231 points x {args.periods} periods, extrapolated from "
-            f"{args.points} points) / HBM branch: {full / t_hbm:.0f}x (target >= 300x)"
-        )
-    else:
-        print("HBM ratio: hypoidjax.continuation not available in this build; not measured.")
+    # ---- ours, sequential sweep (one Ω after the other, each from the previous end state)
+    grid = np.linspace(0.2, 2.5, args.sequential)
+    dw, dc, _ = _timed(lambda: hj.sequential_sweep(pair, grid[:2], options=fast).rms)
+    print(f"ours sequential: compile {dw:.1f} s")
+    w_seq, c_seq, _ = _timed(lambda: hj.sequential_sweep(pair, grid, options=fast).rms)
+    w_seq, c_seq = w_seq / len(grid), c_seq / len(grid)
+    print(f"ours sequential: {w_seq * 1e3:.1f} ms wall, {c_seq * 1e3:.1f} ms cpu per point ({len(grid)} points)")
+
+    # ---- ours, batched: the bifurcation diagram (every Ω from every initial state at once)
+    omegas = jnp.linspace(0.2, 2.5, args.omegas)
+    y0s = jnp.array([[1.175, 0.0], [-1.5, 0.5], [3.0, -1.0], [0.0, 2.0]])[: args.ics]
+    if args.ics > len(y0s):
+        raise SystemExit(f"--ics at most {len(y0s)}")
+    n_pts = args.omegas * args.ics
+    w_first, c_first, _ = _timed(lambda: hj.bifurcation_diagram(pair, omegas, y0s, fast).rms)
+    w_bat, c_bat, res = _timed(lambda: hj.bifurcation_diagram(pair, omegas, y0s, fast))
+    print(
+        f"ours batched diagram {args.omegas} Ω x {args.ics} states x {periods} periods: first call (compile + run) "
+        f"{w_first:.1f} s, run {w_bat:.1f} s wall, {c_bat:.1f} s cpu; all ok: {bool(np.all(res.ok))}"
+    )
+    per = np.asarray(res.period)
+    print(f"  periods found: {dict(zip(*np.unique(per, return_counts=True)))} (0 = aperiodic)")
+    w_pp, c_pp = w_bat / n_pts, c_bat / n_pts
+    print(f"  {w_pp * 1e3:.2f} ms wall, {c_pp * 1e3:.2f} ms cpu per point")
+    print(f"  LSODA for the same diagram (per point x {n_pts}): {w_sc * n_pts:.0f} s wall, {c_sc * n_pts:.0f} s cpu")
+
+    print(f"RATIO LSODA / ours per point, sequential sweep: {w_sc / w_seq:.1f}x wall, {c_sc / c_seq:.1f}x cpu")
+    print(
+        f"RATIO LSODA / ours per point, batched diagram:  {w_sc / w_pp:.1f}x wall, "
+        f"{c_sc / c_pp:.1f}x cpu (target >= 10x)"
+    )
+    print(
+        f"RATIO LSODA / ours, diagram end to end incl. compile: {w_sc * n_pts / w_first:.1f}x wall, "
+        f"{c_sc * n_pts / c_first:.1f}x cpu"
+    )
 
 
 if __name__ == "__main__":

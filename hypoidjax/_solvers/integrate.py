@@ -196,6 +196,8 @@ class SteadyState(eqx.Module):
 
 def initial_state(system: AbstractSystem, y0, where: str = "steady_state"):
     """``y0`` as a float array of shape ``(2 ndof,)``, or ``[system.reference_state(), 0]`` for ``None``."""
+    if isinstance(y0, IntegrationOptions):
+        raise ValueError(f"`{where}(y0=...)` got an IntegrationOptions; pass it as `options=...`.")
     if y0 is None:
         q0 = jnp.asarray(system.reference_state(), float)
         return jnp.concatenate([q0, jnp.zeros_like(q0)])

@@ -95,7 +95,7 @@ def existence_point(
     if ni_omegas is not None:
         defaults = dict(n_transient=150, n_record=24, samples_per_period=64, rtol=1e-9, atol=1e-9)
         opts = resolve_options("existence_point", ni_options, dict(ni_kw or {}), **defaults)
-        ni = sequential_sweep(system, np.asarray(ni_omegas, float), opts)
+        ni = sequential_sweep(system, np.asarray(ni_omegas, float), options=opts)
         record = opts.replace(n_transient=10, n_record=6, samples_per_period=128)
         per = np.asarray(ni.period)
         for i in np.nonzero(per == 3)[0] if period3 else []:
