@@ -9,6 +9,7 @@ from collections.abc import Callable
 
 from ._fourier import FourierSeries
 from ._system import AbstractSystem
+from ._systems.driveline_presets import DRIVELINE_PRESETS
 from ._systems.rotor_presets import ROTOR_PRESETS
 from ._systems.torsional import TorsionalGearPair
 
@@ -125,6 +126,7 @@ def _table() -> dict[str, tuple[str, Callable[[], AbstractSystem]]]:
         t[f"ch3-stiffness-asymmetry-{r}"] = (f"Fig 3.7: rk={r}", lambda r=r: baseline_pair(rk=r))
     t["table-3.2"] = ("Table 3.2 physical example built from its own inputs (ωn=4635 rad/s, η=6.95)", table_3_2_pair)
     t.update(ROTOR_PRESETS)
+    t.update(DRIVELINE_PRESETS)
     return t
 
 
