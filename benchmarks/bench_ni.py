@@ -112,7 +112,7 @@ def main():
         solver="rk8-switch", n_transient=args.transient, n_record=args.record, samples_per_period=args.samples
     )
 
-    # ---- accuracy: ours and LSODA against the event-restarted DOP853 reference
+    # accuracy: ours and LSODA against the event-restarted DOP853 reference
     err, lsoda, n_events = accuracy(pair, fast)
     matched = [tol for tol, e in lsoda.items() if e <= err["rk8-switch"]]
     tol = matched[0] if matched else min(lsoda, key=lsoda.get)
@@ -125,7 +125,7 @@ def main():
     note = "equal or better accuracy" if matched else "LSODA's most accurate; still less accurate than ours"
     print(f"  LSODA compared at rtol=atol={tol:g} ({note})")
 
-    # ---- LSODA per point
+    # LSODA per point
     pts = np.linspace(0.2, 2.5, args.scipy_points)
     w_sc = c_sc = 0.0
     for w in pts:
@@ -138,7 +138,7 @@ def main():
         f"({periods} periods, mean of {len(pts)})"
     )
 
-    # ---- ours, sequential sweep (one Ω after the other, each from the previous end state)
+    # ours, sequential sweep (one Ω after the other, each from the previous end state)
     grid = np.linspace(0.2, 2.5, args.sequential)
     dw, dc, _ = _timed(lambda: hj.sequential_sweep(pair, grid[:2], options=fast).rms)
     print(f"ours sequential: compile {dw:.1f} s")
@@ -146,7 +146,7 @@ def main():
     w_seq, c_seq = w_seq / len(grid), c_seq / len(grid)
     print(f"ours sequential: {w_seq * 1e3:.1f} ms wall, {c_seq * 1e3:.1f} ms cpu per point ({len(grid)} points)")
 
-    # ---- ours, batched: the bifurcation diagram (every Ω from every initial state at once)
+    # ours, batched: the bifurcation diagram (every Ω from every initial state at once)
     omegas = jnp.linspace(0.2, 2.5, args.omegas)
     y0s = jnp.array([[1.175, 0.0], [-1.5, 0.5], [3.0, -1.0], [0.0, 2.0]])[: args.ics]
     if args.ics > len(y0s):

@@ -7,7 +7,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-# --- components I (issue 4) ---
+# Components (chapters 5-7)
 from ._components.beam import (
     BeamModel as BeamModel,
     BeamSection as BeamSection,
@@ -48,7 +48,7 @@ from ._components.mesh_synthesis import (
     synthesise as synthesise_contact,  # noqa: F401
 )
 
-# --- components II (issue 5) ---
+# Modal identification, propeller shaft, shaft supports
 from ._components.modal_id import (
     Identification as Identification,
     ModalModel as ModalModel,
@@ -86,7 +86,7 @@ from ._solvers.analysis import (
     zero_one_test as zero_one_test,
 )
 
-# --- core solvers (issue 2) ---
+# Solvers
 from ._solvers.continuation import (
     BIFURCATION_LABELS as BIFURCATION_LABELS,
     Branch as Branch,
@@ -130,7 +130,7 @@ from ._systems.torsional import (
     backlash as backlash,
 )
 
-# --- composition layer and the geared rotor (chapter 5) ---
+# Composition layer and the geared rotor (chapter 5)
 from ._components.bodies import (
     Inertia as Inertia,
     LinearElement as LinearElement,
@@ -153,8 +153,27 @@ from ._systems.assembly import (
 )
 from ._systems.geared_rotor import GearedRotor as GearedRotor, linear_modes as linear_modes
 from ._systems.rotor_presets import rotor_from_config as rotor_from_config, table_5_1_rotor as table_5_1_rotor
+from ._components.housing_component import (
+    HousingComponent as HousingComponent,
+    HousingExcitation as HousingExcitation,
+    HousingMount as HousingMount,
+    housing_acceleration_harmonics as housing_acceleration_harmonics,
+    housing_accelerations as housing_accelerations,
+    housing_displacements as housing_displacements,
+    modal_substructure as modal_substructure,
+)
+from ._components.propshaft_component import JointComponent as JointComponent, PropshaftComponent as PropshaftComponent
+from ._systems.driveline_presets import (
+    attach_excitation as attach_excitation,
+    attach_housing as attach_housing,
+    attach_propshaft as attach_propshaft,
+    identified_housing as identified_housing,
+    table_6_1_rotor as table_6_1_rotor,
+    table_6_2_housing as table_6_2_housing,
+    table_7_1_shaft_parts as table_7_1_shaft_parts,
+)
 
-# --- analysis (issue 3) ---
+# Sub-harmonics, existence maps, sweeps
 from ._workflows.existence import (
     existence_map as existence_map,
     existence_point as existence_point,

@@ -10,7 +10,6 @@ from helpers import finite_difference_jacobian, two_dof_linear
 import hypoidjax as hj
 
 
-# ----------------------------------------------------------------------------- Fourier layout
 def test_fourier_layout_and_derivative():
     s = hj.FourierSeries.from_harmonics(1.0, [0.2, 0.0], [0.3, -0.1])
     assert np.allclose(s.coeffs, [1.0, 0.2, 0.3, 0.0, -0.1])
@@ -29,7 +28,6 @@ def test_dft_roundtrip_is_exact_on_r_harmonics():
     assert np.allclose(hb.analysis() @ (hb.synthesis() @ c), c)
 
 
-# ----------------------------------------------------------------------------- linear limit
 @pytest.fixture(scope="module")
 def linear_branch():
     sys = two_dof_linear()
@@ -61,7 +59,6 @@ def test_linear_floquet_multipliers_are_exp_of_eigenvalues(linear_branch):
     assert bool(b.stable[: len(b)].all())
 
 
-# ----------------------------------------------------------------------------- Duffing H=1
 DUFFING_PEAK = (1.266634, 2.841625)
 
 
@@ -98,7 +95,6 @@ def test_duffing_continuation_reaches_the_closed_form_peak_and_fold():
     assert set(d["label"][d["label"] != ""]) == {"fold"}
 
 
-# ----------------------------------------------------------------------------- dead zone
 @pytest.mark.parametrize("amp, k_eq", [(2.0, 0.391002), (3.0, 0.583583)])
 def test_dead_zone_describing_function(amp, k_eq):
     hb = hj.HarmonicBalance(1, 8192)
@@ -110,7 +106,6 @@ def test_dead_zone_describing_function(amp, k_eq):
     assert abs(1 - 2 / np.pi * (np.arcsin(a) + a * np.sqrt(1 - a * a)) - k_eq) < 1e-6
 
 
-# ----------------------------------------------------------------------------- Mathieu
 @pytest.fixture(scope="module")
 def mathieu_trace():
     hb = hj.HarmonicBalance(1, 8)
@@ -148,7 +143,6 @@ def test_floquet_on_the_mathieu_tongue_is_unstable():
     assert np.allclose(np.abs(outside.multipliers), 1.0, atol=1e-8)
 
 
-# ----------------------------------------------------------------------------- gear pair
 @pytest.fixture(scope="module")
 def baseline_branch():
     return hj.continuation(hj.preset("ch3-baseline"), 0.2, 2.5, harmonics=16)

@@ -1,4 +1,4 @@
-"""Harmonic balance against numerical integration (issue 3, item 8).
+"""Harmonic balance against numerical integration.
 
 Period 1: at stable HBM points across Ω in [0.2, 2.5], away from folds and stability changes,
 the NI steady state started on the HBM orbit keeps period 1 and its RMS agrees within 1 %.

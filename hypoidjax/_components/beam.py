@@ -46,7 +46,6 @@ _AXIAL = np.array([2, 8])
 _TORSION = np.array([5, 11])
 
 
-# ---------------------------------------------------------------------------- sections
 class BeamSection(eqx.Module):
     """Cross-section properties (scalars, or arrays with one entry per element).
 
@@ -110,7 +109,6 @@ def solid_section(radius, nu=0.3) -> BeamSection:
     return BeamSection(jnp.pi * r**2, i, i, 2 * i, _cowper_tube(jnp.zeros_like(r), nu))
 
 
-# ---------------------------------------------------------------------------- element
 def _bending_k(EI, L, phi):
     """4x4 bending stiffness for ``[u1, θ1, u2, θ2]`` with ``du/dz = +θ``."""
     c = EI / ((1 + phi) * L**3)
@@ -193,7 +191,6 @@ def timoshenko_beam_element(
     return K, M
 
 
-# ---------------------------------------------------------------------------- assembly
 def reduce_dofs(K, M=None, fixed_dofs: Sequence[int] = ()):
     """Remove the `fixed_dofs` (clamped to zero) from square matrices.
 

@@ -113,7 +113,6 @@ class RollingBearing(eqx.Module):
         check_nonnegative(w, "radial_clearance", self.radial_clearance)
         check_positive(w, "curvature_distance", self.curvature_distance)
 
-    # ------------------------------------------------------------------ constructors
     @classmethod
     def tapered_roller(
         cls,
@@ -137,7 +136,6 @@ class RollingBearing(eqx.Module):
             stiffness_constant = iso_line_contact_constant(_arr(roller_length) * length_factor)
         return cls(n_rollers, pitch_radius, contact_angle, stiffness_constant, kind="roller", **kwargs)
 
-    # ------------------------------------------------------------------ kinematics
     @property
     def exponent(self) -> float:
         return EXPONENT[self.kind]
@@ -159,7 +157,6 @@ class RollingBearing(eqx.Module):
         """Time for the cage to advance one element pitch 2π/Z [s]."""
         return 2 * jnp.pi / (self.n_elements * self.cage_speed_ratio() * shaft_speed)
 
-    # ------------------------------------------------------------------ load-displacement
     def _mirror(self):
         o = float(self.orientation)
         return jnp.array([1.0, 1.0, o, o, o])
@@ -223,7 +220,6 @@ class RollingBearing(eqx.Module):
         phi = jnp.linspace(0.0, passes * 2 * jnp.pi / self.n_elements, n_samples)
         return phi, jax.vmap(lambda p: self.stiffness(d, p))(phi)
 
-    # ------------------------------------------------------------------ operating point
     def axial_displacement(self, axial_load):
         """Closed-form δz under a pure axial load (all elements equally loaded; roller law)."""
         n, z = self.exponent, self.n_elements
@@ -276,7 +272,6 @@ def _newton(bearing, target, tilt, cage_angle, n_iter):
     return full(t), jnp.linalg.norm(res(t)) / jnp.linalg.norm(target)
 
 
-# ---------------------------------------------------------------------------- Table 5.1 data
 TABLE_5_1_BEARINGS = {
     1: dict(n_rollers=17, pitch_radius=0.055, contact_angle=0.237, axial_load=2500.0, roller_length=0.04),
     2: dict(n_rollers=21, pitch_radius=0.049, contact_angle=0.32, axial_load=2500.0, roller_length=0.023),

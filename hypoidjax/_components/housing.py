@@ -31,7 +31,6 @@ def _bad(where: str, name: str, value, expected: str) -> ValueError:
     return ValueError(f"`{where}({name}=...)` got {value}; expected {expected}.")
 
 
-# ---------------------------------------------------------------------------------------------
 # Rigid-body interpolation.
 
 
@@ -103,7 +102,6 @@ def modified_mode_shapes(shapes, groups, keep_dofs=None) -> Float[Array, "n_new 
     return jnp.concatenate([shapes[jnp.asarray(keep, int)]] + blocks, axis=0) if keep else jnp.concatenate(blocks, 0)
 
 
-# ---------------------------------------------------------------------------------------------
 # Substructure.
 
 
@@ -196,7 +194,6 @@ class HousingSubstructure(eqx.Module):
         return jnp.einsum("or,kr,ir->koi", po, 1 / den, pi)
 
 
-# ---------------------------------------------------------------------------------------------
 # Coupling.
 
 
@@ -272,7 +269,6 @@ def coupling_transform(n1: int, housing: HousingSubstructure):
     return _blockdiag(jnp.eye(n1), housing.shapes)
 
 
-# ---------------------------------------------------------------------------------------------
 # Table 6.2: the analytical 10-DOF housing and its synthetic measurement.
 
 

@@ -151,7 +151,6 @@ def flank_from_contact(
     return flank_from_samples(s["km"], damping, s["e0"], s["n"], s["R"], frames, n_harmonics, coast)
 
 
-# ---------------------------------------------------------------------------- file format
 _CSV_COLUMNS = [
     "flank",
     "sample",
@@ -250,7 +249,6 @@ def mesh_from_contact_file(
     )
 
 
-# ---------------------------------------------------------------------------- pitch-cone approximation
 def _unit(v):
     return v / np.linalg.norm(v)
 

@@ -115,7 +115,6 @@ class ModalModel(eqx.Module):
         return jnp.einsum("or,kr,ir->koi", self.shapes, 1.0 / den, phi_in)
 
 
-# ---------------------------------------------------------------------------------------------
 # Poles: first-order UMPA.
 
 
@@ -262,7 +261,6 @@ def _physical(lam, band, max_zeta):
     return (lam.imag > 0) & (zr > 0) & (zr < max_zeta) & (fr >= band[0]) & (fr <= band[1])
 
 
-# ---------------------------------------------------------------------------------------------
 # Residues.
 
 
@@ -352,7 +350,6 @@ def efrf_sdof(freqs_hz, H, shapes, input_dofs, r: int, lam0=None, half_bands: fl
     return eH, lam * sc, complex(x, y) * sc
 
 
-# ---------------------------------------------------------------------------------------------
 # Driver.
 
 

@@ -148,7 +148,6 @@ def _over_pass(assembly, phi):
     return jax.vmap(lambda p: assembly.support_stiffness(assembly.cage_angles(p)))(phi)
 
 
-# ---------------------------------------------------------------------------- presets
 LAYOUTS = {
     # (span reference → first bearing, span first → second bearing) [m], bearing numbers
     ("pinion", "5.1"): ((0.014, 0.130), (1, 2)),

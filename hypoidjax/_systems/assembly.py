@@ -214,7 +214,6 @@ class Assembly(AbstractSystem):
                 f"expected ({len(self.dof_names)},)."
             )
 
-    # ------------------------------------------------------------------ bookkeeping
     @property
     def ndof(self) -> int:
         return len(self.dof_names)
@@ -269,7 +268,6 @@ class Assembly(AbstractSystem):
         comps = tuple(c.time_invariant() if isinstance(c, AbstractTimeVaryingComponent) else c for c in self.components)
         return type(self)(comps, self.dof_maps, self.dof_names, self.component_names, self.scaling, self.n_rigid)
 
-    # ------------------------------------------------------------------ SI assembly
     def assembled(self, which: str) -> Float[Array, "ndof ndof"]:
         """Global SI matrix ``"mass"``, ``"damping"`` or ``"stiffness"`` (scatter-add of the components')."""
         out = jnp.zeros((self.ndof, self.ndof))
@@ -318,7 +316,6 @@ class Assembly(AbstractSystem):
         """Internal time → seconds."""
         return t * self.scaling.time
 
-    # ------------------------------------------------------------------ AbstractSystem
     def mass_matrix(self):
         return self._scaled(self.assembled("mass"), 0)
 

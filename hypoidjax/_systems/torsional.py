@@ -129,7 +129,6 @@ class TorsionalGearPair(AbstractSystem):
         check_finite(w, "g_switch", self.g_switch)
         check_nonnegative(w, "switch_width", self.switch_width)
 
-    # ------------------------------------------------------------------ system interface
     @property
     def ndof(self) -> int:
         return 1
@@ -182,7 +181,6 @@ class TorsionalGearPair(AbstractSystem):
         excitation = self.Tp * lp + self.Tg * lg - omega**2 * self.te(omega * t, derivative=2)
         return jnp.stack([excitation - damping - restoring])
 
-    # ------------------------------------------------------------------ physical constructor
     @classmethod
     def from_physical(
         cls,

@@ -101,7 +101,7 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
             max_abs_err_M=float(np.max(np.abs(Mr - np.eye(10)))),
         )
 
-    # ---- Fig 6.3: FRFs with the synthesised fit over the data.
+    # Fig 6.3: FRFs with the synthesised fit over the data.
     fig, ax = plt.subplots(figsize=(7, 4.2))
     synth = np.asarray(noisy.model.frf(f))
     for o, i, c in ((3 * 8 + 1, 0, "C0"), (3 * 10, 1, "C1"), (3 * 12 + 2, 2, "C2"), (0, 1, "C3")):
@@ -116,7 +116,7 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     fig.savefig(out / "frf_fit.png", dpi=120)
     plt.close(fig)
 
-    # ---- Fig 6.4: poles (damping vs ± frequency) and the stabilisation diagram.
+    # Fig 6.4: poles (damping vs ± frequency) and the stabilisation diagram.
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
     for idn, mk, lab in ((clean, "o", "noise-free"), (noisy, "x", "1 % noise")):
         fr, z = _pole_props(idn.poles)
@@ -138,7 +138,7 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     fig.savefig(out / "poles.png", dpi=120)
     plt.close(fig)
 
-    # ---- Fig 6.5: eFRF of mode 6 and its SDOF fit.
+    # Fig 6.5: eFRF of mode 6 and its SDOF fit.
     r = 5
     lam, S = noisy.poles[r], noisy.scaling[r]
     s = 1j * 2 * np.pi * f

@@ -72,7 +72,7 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     conv = np.array(conv)
     rel = np.abs(conv[:, 1:] / full - 1)
 
-    # ---- figures
+    # figures
     fig, ax = plt.subplots(figsize=(8, 4))
     labels = list(fifth)
     ax.barh(range(len(labels)), [fifth[k] for k in labels], color=["C0" if "euler" in k else "C1" for k in labels])
