@@ -87,9 +87,16 @@ from ._solvers.analysis import (
 )
 
 # Solvers
+from ._solvers.bifurcation import (
+    BifurcationPoint as BifurcationPoint,
+    fold_system as fold_system,
+    locate_bifurcation as locate_bifurcation,
+    period_doubling_system as period_doubling_system,
+)
 from ._solvers.continuation import (
     BIFURCATION_LABELS as BIFURCATION_LABELS,
     Branch as Branch,
+    BranchSegment as BranchSegment,
     continuation as continuation,
 )
 from ._solvers.floquet import (

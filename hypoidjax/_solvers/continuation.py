@@ -1,14 +1,24 @@
 """Pseudo-arclength continuation of harmonic-balance solutions in Ω (section 3.3.2).
 
-The unknowns ``u = (X, Ω)`` (harmonic coefficients and frequency) follow the solution curve
-``R(X, Ω) = 0``. Each step predicts along the unit tangent ``τ`` (the null vector of
-``[∂R/∂X, ∂R/∂Ω]``, oriented by ``τ_prev · τ > 0``), ``u_pred = u + h τ``, and corrects with
-a bordered Newton on the augmented system ``R(u) = 0, τ · (u - u_pred) = 0``. The step
-``h`` grows after easy corrections, shrinks after hard ones, and halves after a failure;
-below `min_step` the branch ends with a result code, keeping every converged point. Folds
-(turning points) are where ``dΩ/ds`` changes sign. Every accepted point gets its Floquet
-multipliers. The whole loop is one compiled ``lax.while_loop`` over fixed-size buffers.
+The unknowns ``u = (x, Ω)`` (the discretisation's coefficients and the frequency) follow the
+solution curve ``R(x, Ω) = 0``. Each step predicts along the unit tangent ``τ`` (the null
+vector of ``[∂R/∂x, ∂R/∂Ω]``, oriented by ``τ_prev · τ > 0``), ``u_pred = u + h τ``, and
+corrects with a bordered Newton on ``R(u) = 0, τ · (u - u_pred) = 0``.
+
+Step control keeps the curve resolved: the arclength ``h`` adapts to the Newton iteration
+count, to the turn of the tangent per step (target `turn_deg`, steps turning more than
+`max_turn_deg` are retried smaller) and to the relative change of the solution
+``‖Δx‖ / ‖x‖`` (target `max_rel_change`, three times that is retried smaller); the Ω-advance of
+a step is at most `max_step_omega`. A step whose predictor would leave ``[omega_min,
+omega_max]`` is replaced by a final one solved with the border ``e_Ω``, so the branch ends
+exactly at the bound. Below `min_step` the branch ends with a result code, keeping every
+converged point. Every accepted point gets its Floquet multipliers. The whole loop and its
+statistics are one compiled ``lax.while_loop`` over fixed-size buffers; bifurcations are then
+located between neighbouring points by a second, small compiled function
+([`hypoidjax.locate_bifurcation`][]).
 """
+
+import dataclasses
 
 import equinox as eqx
 import jax
@@ -20,28 +30,70 @@ from .._fourier import basis
 from .._results import RESULTS
 from .._system import AbstractSystem
 from .._validation import check_int
-from . import floquet as _floquet
-from .floquet import default_floquet_steps, monodromy, sorted_multipliers
+from .bifurcation import (
+    BifurcationPoint,
+    bordered_newton,
+    branch_tests,
+    locate_bifurcation,
+    point_multipliers,
+    tangent,
+)
+from .floquet import default_floquet_steps
 from .hbm import HarmonicBalance, signal_statistics, solve_hbm
 
 
 FORMULATIONS = ("auto", "full", "condensed")
 
-
-#: Bifurcation labels stored per point (the change between point i-1 and i).
+#: Bifurcation labels stored per point (a located point between point i-1 and i labels i).
 BIFURCATION_LABELS = ("", "fold", "period-doubling", "neimark-sacker")
 NO_BIFURCATION, FOLD, PERIOD_DOUBLING, NEIMARK_SACKER = range(4)
+_STABILITY_KINDS = ("fold", "period-doubling", "neimark-sacker")
+#: A stability change of the grid snaps to a located point at most this many points away (at a
+#: fold the multiplier reaches +1 a little off the harmonic-balance turning point).
+_SNAP = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class BranchSegment:
+    """A piece of a branch of one stability, for plotting.
+
+    `omega`, `mean`, `rms`, `xmax`, `xmin`: NumPy arrays in branch order, including the
+    located points that bound the piece (`start`, `stop`: [`hypoidjax.BifurcationPoint`][] or
+    ``None`` at the branch ends), so consecutive segments meet exactly there. `stable`: the
+    stability of the piece; `kind`: ``""`` if stable, otherwise how its leading multiplier left
+    the unit circle (``"fold"``: real > 1, ``"period-doubling"``: real < -1,
+    ``"neimark-sacker"``: complex).
+    """
+
+    stable: bool
+    kind: str
+    omega: np.ndarray
+    mean: np.ndarray
+    rms: np.ndarray
+    xmax: np.ndarray
+    xmin: np.ndarray
+    start: BifurcationPoint | None
+    stop: BifurcationPoint | None
+
+
+def _instability_kind(mu) -> str:
+    lead = complex(mu[0])
+    if abs(lead.imag) > 1e-6 * abs(lead):
+        return "neimark-sacker"
+    return "period-doubling" if lead.real < 0 else "fold"
 
 
 class Branch(eqx.Module):
     """A continued branch of periodic solutions; rows ``i < n_points`` are valid, in order.
 
     Per point: `omega` (Ω), `coeffs` ``(2R+1, ndof)`` (all DOFs, whatever the discretisation's
-    unknowns), `unknowns` (the flattened Newton unknowns ``x`` of `hb`, for restarts), `mean`, `rms` (of the output DOF minus
-    its mean), `xmax`, `xmin`, `multipliers` (Floquet, largest modulus first), `stable`,
-    `label` (index into `BIFURCATION_LABELS`: the stability change between this point and the
-    previous one), `iterations` (Newton), `converged`, `valid`, and `domega_ds` (tangent's Ω
-    component). `result` says how the branch ended.
+    unknowns), `unknowns` (the flattened Newton unknowns ``x`` of `hb`, for restarts), `mean`,
+    `rms` (of the output DOF minus its mean), `xmax`, `xmin`, `multipliers` (Floquet, largest
+    modulus first, rigid modes removed), `stable`, `label` (index into `BIFURCATION_LABELS`: a
+    located point between this point and the previous one), `iterations` (Newton), `converged`,
+    `valid`, and `domega_ds` (tangent's Ω component). `result` says how the branch ended.
+    `located`: the located bifurcations ([`hypoidjax.BifurcationPoint`][]) in branch order;
+    `peak_point`: the located maximum of the RMS.
     """
 
     omega: Float[Array, " P"]
@@ -61,6 +113,8 @@ class Branch(eqx.Module):
     result: RESULTS
     hb: eqx.Module
     dof: int = eqx.field(static=True, default=0)
+    located: tuple = ()
+    peak_point: BifurcationPoint | None = None
 
     @property
     def converged(self) -> Bool[Array, " P"]:
@@ -72,7 +126,7 @@ class Branch(eqx.Module):
 
     @property
     def ok(self) -> bool:
-        """Whether the branch ended successfully (it left the frequency range)."""
+        """Whether the branch ended successfully (it reached the end of the frequency range)."""
         return bool(self.result == RESULTS.successful)
 
     def result_message(self) -> str:
@@ -91,31 +145,89 @@ class Branch(eqx.Module):
         out["label"] = np.array([BIFURCATION_LABELS[i] for i in np.asarray(self.label)[:n]], dtype=object)
         return out
 
-    def bifurcations(self) -> list[tuple[int, str, float]]:
-        """``(index, label, Ω)`` for every labelled point, in branch order."""
-        d = self.to_numpy()
-        return [(i, lab, float(d["omega"][i])) for i, lab in enumerate(d["label"]) if lab]
+    def bifurcations(self, kind: str | None = None) -> list[BifurcationPoint]:
+        """The located bifurcations in branch order, each once (optionally only one `kind`).
 
-    def turning_points(self, merge_tol: float = 2e-3) -> list[float]:
-        """Ω at the folds (where dΩ/ds changes sign), in branch order, interpolated.
-
-        At the sharp corners that impacts make, truncation error can add a pair of
-        opposite folds a fraction of `merge_tol` apart (a microscopic 'Z' in the branch);
-        consecutive folds closer than `merge_tol` in Ω cancel in pairs. ``merge_tol=0`` gives
-        every sign change.
+        Each is a [`hypoidjax.BifurcationPoint`][] (Ω, coefficients, multipliers, RMS,
+        amplitude; `to_dict()` for JSON); it also unpacks as ``(index, kind, Ω)``.
         """
-        d = self.to_numpy()
-        s = d["domega_ds"]
+        return [p for p in self.located if kind is None or p.kind == kind]
+
+    def turning_points(self, merge_tol: float = 0.0) -> list[float]:
+        """Ω of the located folds, in branch order (the folds of `bifurcations()`).
+
+        ``merge_tol > 0`` cancels consecutive folds closer than that in Ω in pairs (a
+        microscopic 'Z' that truncation error can put at the sharp corners impacts make).
+        """
         folds: list[float] = []
-        for i in np.nonzero(np.sign(s[1:]) != np.sign(s[:-1]))[0]:
-            a, b = s[i], s[i + 1]
-            f = a / (a - b)
-            w = float(d["omega"][i] + f * (d["omega"][i + 1] - d["omega"][i]))
-            if folds and abs(w - folds[-1]) < merge_tol:
+        for p in self.bifurcations("fold"):
+            w = float(p.omega)
+            if merge_tol > 0 and folds and abs(w - folds[-1]) < merge_tol:
                 folds.pop()
             else:
                 folds.append(w)
         return folds
+
+    def peak(self) -> BifurcationPoint:
+        """The located maximum of the RMS along the branch (kind ``"peak"``).
+
+        Located as a zero of the RMS slope along the curve on either side of the largest grid
+        point, keeping the largest of those and the grid point (along an AFT branch the RMS is
+        only piecewise smooth); the grid point itself when the maximum is at a branch end.
+        """
+        if self.peak_point is None:
+            raise ValueError("`Branch.peak()`: the branch has no points.")
+        return self.peak_point
+
+    def segments(self) -> list[BranchSegment]:
+        """Pieces of one stability, split at the located stability changes.
+
+        Where the stability changes between two points, the pieces end exactly at the nearest
+        located fold / period-doubling / Neimark-Sacker point (at most three points away: at a
+        fold the multiplier reaches +1 slightly off the turning point), which both pieces share;
+        where no located point explains a change (a multiplier touching the unit circle within
+        `stable_tol`), the pieces share the first point of the new stability.
+        """
+        d = self.to_numpy()
+        n = len(d["omega"])
+        if n == 0:
+            return []
+        keys = ("omega", "mean", "rms", "xmax", "xmin")
+        at = {p.index: p for p in self.located if p.kind in _STABILITY_KINDS}
+        cuts: dict[int, BifurcationPoint | None] = {}
+        for c in range(1, n):
+            if d["stable"][c] != d["stable"][c - 1]:
+                near = [i for i in sorted(at, key=lambda i: abs(i - c)) if abs(i - c) <= _SNAP and i not in cuts]
+                cuts[near[0] if near else c] = at[near[0]] if near else None
+        pieces, start, start_pt = [], 0, None
+        for c in sorted(cuts) + [n]:
+            stop_pt = cuts.get(c)
+            rows = {k: list(d[k][start:c]) for k in keys}
+            if start_pt is not None:
+                for k in keys:
+                    rows[k].insert(0, float(getattr(start_pt, k)))
+            if c < n:
+                for k in keys:
+                    rows[k].append(float(getattr(stop_pt, k)) if stop_pt is not None else float(d[k][c]))
+            inner = d["stable"][start:c] if c > start else d["stable"][start : start + 1]
+            seg_stable = bool(np.mean(inner) >= 0.5)
+            kind = "" if seg_stable else _instability_kind(d["multipliers"][min(start + (c - start) // 2, n - 1)])
+            pieces.append(BranchSegment(seg_stable, kind, *(np.asarray(rows[k]) for k in keys), start_pt, stop_pt))
+            start, start_pt = c, stop_pt
+        return pieces
+
+    def stable_ranges(self) -> list[tuple[float, float]]:
+        """Ω intervals ``(lo, hi)`` of the stable pieces (ends at located points)."""
+        return [(float(s.omega.min()), float(s.omega.max())) for s in self.segments() if s.stable]
+
+    def unstable_ranges(self, kind: str | None = None) -> list[tuple[float, float]]:
+        """Ω intervals ``(lo, hi)`` of the unstable pieces, optionally of one instability `kind`
+        (``"fold"`` for the saddles between folds, ``"period-doubling"``, ``"neimark-sacker"``)."""
+        return [
+            (float(s.omega.min()), float(s.omega.max()))
+            for s in self.segments()
+            if not s.stable and (kind is None or s.kind == kind)
+        ]
 
     def time_series(self, i: int, n_time: int = 512, n_periods: int = 1):
         """``(t, q)`` of point `i` over `n_periods` response periods ``2πν/Ω``."""
@@ -145,153 +257,128 @@ class _Options(eqx.Module):
     step: Array
     min_step: Array
     max_step: Array
+    max_step_omega: Array
     tol: Array
     stable_tol: Array
     cos_max_turn: Array
+    turn: Array
+    max_rel_change: Array
 
 
-def _tangent(jx, jw, t_prev):
-    """Unit null vector of ``[∂R/∂X, ∂R/∂Ω]`` bordered by the previous tangent."""
-    a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), t_prev[None, :]], axis=0)
-    rhs = jnp.zeros(a.shape[0]).at[-1].set(1.0)
-    t = jnp.linalg.solve(a, rhs)
-    return t / jnp.linalg.norm(t)
-
-
-def _bordered_newton(system, hb, shape, u_pred, tau, tol, max_steps):
-    """Newton on ``R(u) = 0, τ·(u - u_pred) = 0`` with the structured AFT Jacobian.
-
-    Returns ``(u, iterations, converged, ∂R/∂X, ∂R/∂Ω)`` with the Jacobian at the final `u`
-    (for the tangent); converged means the final residual max-norm is below `tol`.
-    """
-
-    def split(u):
-        return u[:-1].reshape(shape), u[-1]
-
-    def cond(c):
-        _, k, done = c
-        return (k < max_steps) & ~done
-
-    def body(c):
-        u, k, _ = c
-        x, w = split(u)
-        r, jx, jw = hb.linearise(system, x, w)
-        a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), tau[None, :]], axis=0)
-        g = jnp.concatenate([r, jnp.dot(tau, u - u_pred)[None]])
-        du = -jnp.linalg.solve(a, g)
-        u_new = u + du
-        small = jnp.max(jnp.abs(du)) < 1e-9 * (1 + jnp.max(jnp.abs(u_new)))
-        return u_new, k + 1, small | (jnp.max(jnp.abs(r)) < 0.01 * tol)
-
-    u, k, _ = jax.lax.while_loop(cond, body, (u_pred, jnp.asarray(0), jnp.asarray(False)))
-    x, w = split(u)
-    r, jx, jw = hb.linearise(system, x, w)
-    rnorm = jnp.max(jnp.abs(r))
-    ok = jnp.isfinite(rnorm) & (rnorm < tol) & jnp.all(jnp.isfinite(u))
-    return u, k, ok, jx, jw
-
-
-def _multipliers(system, mono):
-    """Floquet multipliers, largest modulus first, without the neutral rigid-mode pairs."""
-    fn = getattr(_floquet, "system_multipliers", None)
-    return sorted_multipliers(mono) if fn is None else fn(system, mono)
-
-
-def _point_multipliers(system, hb, u, shape, floquet_steps):
-    x, w = u[:-1].reshape(shape), u[-1]
-    mono = monodromy(system, hb, hb.full_coeffs(system, x, w), w, floquet_steps)
-    return _multipliers(system, mono)
+def _step_factor(iters, cos_turn, rel_change, opts: _Options):
+    """Step multiplier from the Newton count, the tangent's turn and the solution's change."""
+    by_newton = jnp.where(iters <= 3, 1.6, jnp.where(iters >= 7, 0.6, 1.0))
+    angle = jnp.arccos(jnp.clip(cos_turn, -1.0, 1.0))
+    by_turn = jnp.clip(opts.turn / jnp.maximum(angle, 1e-12), 0.5, 2.0)
+    by_change = jnp.clip(opts.max_rel_change / jnp.maximum(rel_change, 1e-300), 0.5, 2.0)
+    return jnp.minimum(by_newton, jnp.minimum(by_turn, by_change))
 
 
 @eqx.filter_jit
 def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts: _Options):
-    """The compiled loop. Point 0 is solved by the same bordered Newton with the border
-    ``τ = ±e_Ω`` (which pins Ω = `omega_start`), so one traced corrector serves every point."""
+    """The compiled loop and the per-point statistics. Point 0 is solved by the same bordered
+    Newton with the border ``±e_Ω`` (which pins Ω = `omega_start`), and so is the final point at
+    the bound, so one traced corrector serves every point."""
     shape = x0.shape
     nu = x0.size + 1
     p = opts.max_points
     if opts.damped_start:
         x0 = hb.reduce_coeffs(system, solve_hbm(system, omega_start, hb, x0, atol=0.1 * opts.tol).coeffs, omega_start)
     u_start = jnp.concatenate([x0.ravel(), omega_start[None]])
-    n_mu = jax.eval_shape(lambda u: _point_multipliers(system, hb, u, shape, opts.floquet_steps), u_start).shape[0]
+    n_mu = jax.eval_shape(lambda u: point_multipliers(system, hb, u, shape, opts.floquet_steps), u_start).shape[0]
 
     def multipliers(u):
         if not opts.stability:
             return jnp.full(n_mu, jnp.nan + 0j)
-        return _point_multipliers(system, hb, u, shape, opts.floquet_steps)
+        return point_multipliers(system, hb, u, shape, opts.floquet_steps)
 
-    bufs = dict(
-        u=jnp.zeros((p, nu)),
-        mu=jnp.zeros((p, n_mu), complex),
-        it=jnp.zeros(p, int),
-        ds=jnp.zeros(p),
+    bufs = dict(u=jnp.zeros((p, nu)), mu=jnp.zeros((p, n_mu), complex), it=jnp.zeros(p, int), ds=jnp.zeros(p))
+    e_omega = jnp.zeros(nu).at[-1].set(1.0)
+    state = dict(
+        i=jnp.asarray(0),
+        u=u_start,
+        tau=direction * e_omega,
+        h=jnp.zeros(()),
+        force_final=jnp.asarray(False),
+        done=jnp.asarray(False),
+        result=RESULTS.successful,
+        bufs=bufs,
     )
-    e_omega = jnp.zeros(nu).at[-1].set(direction)
-    init = (jnp.asarray(0), u_start, e_omega, jnp.zeros(()), jnp.asarray(False), RESULTS.successful, bufs)
 
-    def cond(state):
-        return ~state[4]
-
-    def body(state):
-        i, u, tau, h, _, result, bufs = state
+    def body(st):
+        i, u, tau, h = st["i"], st["u"], st["tau"], st["h"]
         first = i == 0
-        u_pred = u + h * tau
-        u_new, iters, converged, jx, jw = _bordered_newton(
-            system,
-            hb,
-            shape,
-            u_pred,
-            tau,
-            opts.tol,
-            jnp.where(first, jnp.maximum(30, opts.newton_steps), opts.newton_steps),
-        )
-        tau_new = _tangent(jx, jw, tau)
-        ok = converged & (first | (jnp.dot(tau_new, tau) > opts.cos_max_turn))
+        # Predictor, at most `max_step_omega` in Ω; a step leaving the range becomes the final
+        # step onto the bound, solved with the border e_Ω.
+        tw = tau[-1]
+        h_use = jnp.minimum(h, opts.max_step_omega / jnp.maximum(jnp.abs(tw), 1e-300))
+        w_pred = u[-1] + h_use * tw
+        final = ~first & (st["force_final"] | (w_pred > omega_max) | (w_pred < omega_min))
+        bound = jnp.where(tw > 0, omega_max, omega_min)
+        h_use = jnp.where(final, (bound - u[-1]) / jnp.where(tw == 0, 1.0, tw), h_use)
+        u_pred = u + h_use * tau
+        border = jnp.where(final, e_omega, tau)
+        max_newton = jnp.where(first, jnp.maximum(30, opts.newton_steps), opts.newton_steps)
+        u_new, iters, converged, jx, jw = bordered_newton(system, hb, shape, u_pred, border, opts.tol, max_newton)
+        tau_new = tangent(jx, jw, tau)
+        cos_turn = jnp.dot(tau_new, tau)
+        dx = jnp.linalg.norm(u_new[:-1] - u[:-1])
+        rel_change = dx / jnp.maximum(jnp.maximum(jnp.linalg.norm(u[:-1]), jnp.linalg.norm(u_new[:-1])), 1e-12)
+        tiny = h_use <= 2 * opts.min_step
+        resolved = (cos_turn > opts.cos_max_turn) & ((rel_change <= 3 * opts.max_rel_change) | tiny)
+        ok = converged & (first | resolved)
+        w_new = u_new[-1]
+        outside = ~first & ~final & ((w_new > omega_max) | (w_new < omega_min))
 
         def accept(_):
+            b = st["bufs"]
             new_bufs = dict(
-                u=bufs["u"].at[i].set(u_new),
-                mu=bufs["mu"].at[i].set(multipliers(u_new)),
-                it=bufs["it"].at[i].set(iters),
-                ds=bufs["ds"].at[i].set(tau_new[-1]),
+                u=b["u"].at[i].set(u_new),
+                mu=b["mu"].at[i].set(multipliers(u_new)),
+                it=b["it"].at[i].set(iters),
+                ds=b["ds"].at[i].set(tau_new[-1]),
             )
-            grow = jnp.where(iters <= 3, 1.6, jnp.where(iters >= 7, 0.6, 1.0))
-            h_new = jnp.where(first, opts.step, jnp.clip(h * grow, opts.min_step, opts.max_step))
-            w = u_new[-1]
-            left = ~first & ((w > omega_max) | (w < omega_min))
+            h_new = jnp.where(
+                first,
+                opts.step,
+                jnp.clip(h_use * _step_factor(iters, cos_turn, rel_change, opts), opts.min_step, opts.max_step),
+            )
             full = i + 1 >= p
-            done = left | full
-            res = RESULTS.where(full & ~left, RESULTS.max_branch_points, RESULTS.successful)
-            return i + 1, u_new, tau_new, h_new, done, res, new_bufs
+            done = final | full
+            res = RESULTS.where(full & ~final, RESULTS.max_branch_points, RESULTS.successful)
+            return dict(
+                i=i + 1,
+                u=u_new,
+                tau=tau_new,
+                h=h_new,
+                force_final=jnp.asarray(False),
+                done=done,
+                result=res,
+                bufs=new_bufs,
+            )
+
+        def overshoot(_):
+            # The corrector crossed the bound: redo this step as the final one.
+            return st | dict(force_final=jnp.asarray(True))
 
         def reject(_):
-            h_new = 0.5 * h
+            h_new = 0.5 * h_use
             done = first | (h_new < opts.min_step)
             res = RESULTS.where(
                 first,
                 RESULTS.start_failed,
                 RESULTS.where(done, RESULTS.continuation_step_too_small, RESULTS.successful),
             )
-            return i, u, tau, h_new, done, res, bufs
+            return st | dict(h=h_new, force_final=jnp.asarray(False), done=done, result=res)
 
-        return jax.lax.cond(ok, accept, reject, None)
+        branch_index = jnp.where(ok, jnp.where(outside, 1, 0), 2)
+        return jax.lax.switch(branch_index, (accept, overshoot, reject), None)
 
-    n, _, _, _, _, result, bufs = jax.lax.while_loop(cond, body, init)
-    return n, result, bufs
-
-
-def _labels(stable, mu, ds, valid):
-    sign_change = (jnp.sign(ds[1:]) != jnp.sign(ds[:-1])) & valid[1:]
-    stab_change = (stable[1:] != stable[:-1]) & valid[1:]
-    unstable_lead = jnp.where(stable[1:, None], mu[:-1], mu[1:])[:, 0]
-    is_complex = jnp.abs(unstable_lead.imag) > 1e-6 * jnp.abs(unstable_lead)
-    kind = jnp.where(is_complex, NEIMARK_SACKER, jnp.where(unstable_lead.real < 0, PERIOD_DOUBLING, FOLD))
-    lab = jnp.where(sign_change, FOLD, jnp.where(stab_change, kind, NO_BIFURCATION))
-    return jnp.concatenate([jnp.zeros(1, int), lab])
+    st = jax.lax.while_loop(lambda st: ~st["done"], body, state)
+    return _statistics(system, hb, st["i"], st["bufs"], st["result"], shape, opts)
 
 
-@eqx.filter_jit
-def _postprocess(system, hb, n, bufs, result, shape, opts: _Options):
+def _statistics(system, hb, n, bufs, result, shape, opts: _Options) -> Branch:
     p = opts.max_points
     valid = jnp.arange(p) < n
     u = bufs["u"]
@@ -299,7 +386,6 @@ def _postprocess(system, hb, n, bufs, result, shape, opts: _Options):
     stats = jax.vmap(lambda c: signal_statistics(hb, c, opts.dof))(coeffs)
     mu = bufs["mu"]
     stable = jnp.where(opts.stability, jnp.abs(mu[:, 0]) <= 1 + opts.stable_tol, False) & valid
-    label = jnp.where(valid, _labels(stable, mu, bufs["ds"], valid), 0)
     return Branch(
         omega=u[:, -1],
         coeffs=coeffs,
@@ -310,7 +396,7 @@ def _postprocess(system, hb, n, bufs, result, shape, opts: _Options):
         xmin=stats[3],
         multipliers=mu,
         stable=stable,
-        label=label,
+        label=jnp.zeros(p, int),
         iterations=bufs["it"],
         valid=valid,
         domega_ds=bufs["ds"],
@@ -318,6 +404,139 @@ def _postprocess(system, hb, n, bufs, result, shape, opts: _Options):
         result=result,
         hb=hb,
         dof=opts.dof,
+    )
+
+
+def _point_record(system, hb, kind, index, u, mu, g, ok, dof) -> BifurcationPoint:
+    u = np.asarray(u)
+    shape = tuple(hb.unknown_shape(system))
+    coeffs = np.asarray(hb.full_coeffs(system, jnp.asarray(u[:-1].reshape(shape)), jnp.asarray(u[-1])))
+    c = coeffs[:, dof]
+    phase = np.linspace(0.0, 2 * np.pi, 4 * hb.n_samples, endpoint=False)
+    x = basis(phase, hb.n_harmonics) @ c
+    return BifurcationPoint(
+        kind=kind,
+        index=int(index),
+        omega=jnp.asarray(u[-1]),
+        coeffs=jnp.asarray(coeffs),
+        unknowns=jnp.asarray(u[:-1]),
+        multipliers=jnp.asarray(mu),
+        mean=jnp.asarray(c[0]),
+        rms=jnp.asarray(np.sqrt(0.5 * np.sum(c[1:] ** 2))),
+        xmax=jnp.asarray(x.max()),
+        xmin=jnp.asarray(x.min()),
+        amplitude=jnp.asarray(0.5 * (x.max() - x.min())),
+        test=jnp.asarray(g),
+        converged=jnp.asarray(bool(ok)),
+    )
+
+
+#: Sign changes of the Neimark-Sacker test smaller than this on both sides are rounding noise
+#: (e.g. an undamped pair that stays on the unit circle).
+_NS_NOISE = 1e-8
+
+
+def _brackets(branch: Branch, stability: bool) -> list[tuple[int, str]]:
+    """``(i, kind)`` for every sign change of a test function between points i-1 and i."""
+    n = int(branch.n_points)
+    if n < 2:
+        return []
+    tests = branch_tests(np.asarray(branch.multipliers)[:n], np.asarray(branch.domega_ds)[:n])
+    sign = np.sign(tests)
+    out = []
+    for i in range(1, n):
+        if sign[i, 0] != sign[i - 1, 0]:
+            out.append((i, "fold"))
+        if not stability:
+            continue
+        if np.isfinite(tests[i - 1 : i + 1, 1]).all() and sign[i, 1] != sign[i - 1, 1]:
+            out.append((i, "period-doubling"))
+        ns = tests[i - 1 : i + 1, 2]
+        if np.isfinite(ns).all() and sign[i, 2] != sign[i - 1, 2] and np.abs(ns).min() > _NS_NOISE:
+            out.append((i, "neimark-sacker"))
+    return out
+
+
+def _is_neimark_sacker(mu) -> bool:
+    mu = np.asarray(mu)
+    pair = (np.abs(mu.imag) > 1e-6 * np.abs(mu)) & (np.abs(np.abs(mu) - 1) < 1e-4)
+    return bool(pair.any())
+
+
+def _close(p: BifurcationPoint, q: BifurcationPoint, merge: float) -> bool:
+    """Whether two folds are closer than `merge` in Ω and 10 % in the state."""
+    dc = np.linalg.norm(np.asarray(p.coeffs) - np.asarray(q.coeffs))
+    return abs(float(p.omega) - float(q.omega)) < merge and dc < 0.1 * (1 + np.linalg.norm(np.asarray(q.coeffs)))
+
+
+def _merge_folds(located: list, domega_ds, merge: float) -> list:
+    """One fold per cluster of consecutive folds closer than `merge` in Ω and 10 % in the state.
+
+    At the sharp corners that impacts make, the piecewise-smooth AFT curve can turn back and
+    forth on a scale far below the physics (a microscopic 'Z'). A cluster with an odd number
+    of folds is one turning point, reported at its extreme Ω (the largest for a turn from
+    increasing to decreasing Ω); an even cluster is a wiggle, not a fold, and is dropped.
+    """
+    folds = [p for p in located if p.kind == "fold"]
+    keep, cluster = [], []
+    for p in folds + [None]:
+        if p is not None and cluster and _close(p, cluster[-1], merge):
+            cluster.append(p)
+            continue
+        if len(cluster) % 2 == 1:
+            right = domega_ds[cluster[0].index - 1] > 0
+            keep.append((max if right else min)(cluster, key=lambda q: float(q.omega)))
+        cluster = [] if p is None else [p]
+    kept = {id(p) for p in keep}
+    return [p for p in located if p.kind != "fold" or id(p) in kept]
+
+
+def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_merge: float) -> Branch:
+    """Locate every bracketed bifurcation and the RMS peak; label the points after them."""
+    hb = branch.hb
+    n = int(branch.n_points)
+    if n == 0:
+        return branch
+    unknowns = np.asarray(branch.unknowns)[:n]
+    omega = np.asarray(branch.omega)[:n]
+    u = np.concatenate([unknowns, omega[:, None]], axis=1)
+    kw = dict(
+        tol=float(opts.tol),
+        omega_tol=omega_tol,
+        stability=opts.stability,
+        floquet_steps=opts.floquet_steps,
+        dof=opts.dof,
+        newton_steps=opts.newton_steps,
+    )
+    located = []
+    for i, kind in _brackets(branch, opts.stability):
+        out = locate_bifurcation(system, hb, u[i - 1], u[i], kind, **kw)
+        if kind == "neimark-sacker" and not _is_neimark_sacker(out[1]):
+            continue
+        located.append(_point_record(system, hb, kind, i, *out[:4], opts.dof))
+    located = _merge_folds(located, np.asarray(branch.domega_ds)[:n], fold_merge)
+    label = np.zeros(opts.max_points, int)
+    for pt in located:
+        label[pt.index] = BIFURCATION_LABELS.index(pt.kind)
+    rms = np.asarray(branch.rms)[:n]
+    k = int(np.argmax(rms))
+    mu_k = np.asarray(branch.multipliers)[k]
+    peak = _point_record(system, hb, "peak", k, u[k], mu_k, np.nan, True, opts.dof)
+    # The RMS is only piecewise smooth along an AFT branch (samples crossing a kink of the
+    # force), so the slope can change sign more than once between two points: take the largest
+    # of the grid maximum and the located maxima on both sides of it.
+    for a, b in ((k - 1, k), (k, k + 1)):
+        if 0 <= a and b < n:
+            cand = _point_record(
+                system, hb, "peak", b, *locate_bifurcation(system, hb, u[a], u[b], "peak", **kw)[:4], opts.dof
+            )
+            if bool(cand.converged) and float(cand.rms) > float(peak.rms):
+                peak = cand
+    return eqx.tree_at(
+        lambda b: (b.label, b.located, b.peak_point),
+        branch,
+        (jnp.asarray(label), tuple(located), peak),
+        is_leaf=lambda x: x is None,
     )
 
 
@@ -335,7 +554,7 @@ def _discretisation(system, hb, formulation, harmonics, samples, subharmonic):
         except ImportError as err:
             raise ValueError(
                 '`continuation(formulation="condensed")`: the condensed harmonic balance is not available '
-                f"({err}); use formulation=\"full\"."
+                f'({err}); use formulation="full".'
             ) from None
         return CondensedHarmonicBalance(harmonics, samples, subharmonic)
     return HarmonicBalance(harmonics, samples, subharmonic)
@@ -375,6 +594,9 @@ def continuation(
     step: float = 0.02,
     min_step: float = 1e-6,
     max_step: float = 0.1,
+    max_step_omega: float = 0.02,
+    turn_deg: float = 8.0,
+    max_rel_change: float = 0.05,
     max_points: int = 2000,
     newton_steps: int = 12,
     tol: float = 1e-8,
@@ -384,6 +606,9 @@ def continuation(
     max_turn_deg: float = 35.0,
     dof: int = 0,
     damped_start: bool = False,
+    locate: bool = True,
+    omega_tol: float = 1e-9,
+    fold_merge: float = 2e-3,
     throw: bool = False,
 ) -> Branch:
     """Continue the periodic solutions of `system` in Ω over ``[omega_min, omega_max]``.
@@ -391,7 +616,8 @@ def continuation(
     **Arguments:**
 
     - `system`: any [`hypoidjax.AbstractSystem`][].
-    - `omega_min`, `omega_max`: the frequency range (dimensionless for the gear pair).
+    - `omega_min`, `omega_max`: the frequency range (dimensionless for the gear pair). The
+      branch ends exactly at the bound it reaches.
     - `harmonics`, `samples`, `subharmonic`: R, n and ν of the discretisation.
     - `hb`: any discretisation object (the protocol of [`hypoidjax.HarmonicBalance`][]);
       overrides `harmonics`, `samples`, `subharmonic` and `formulation`.
@@ -405,20 +631,51 @@ def continuation(
       `omega_max` for -1). With `start` this continues from any known solution, e.g. a
       period-2ν solution found by branch switching or from a time-integration state.
     - `direction`: +1 goes up in Ω from the start, -1 goes down.
-    - `step`, `min_step`, `max_step`: arclength step control in the ``(X, Ω)`` space.
+    - `step`, `min_step`, `max_step`: arclength step control in the ``(x, Ω)`` space.
+    - `max_step_omega`: largest Ω-advance of one step.
+    - `turn_deg`, `max_rel_change`: resolution targets per step, the tangent's turn (degrees)
+      and the relative change of the solution ``‖Δx‖/‖x‖``; the step adapts to them and a step
+      changing the solution by more than 3 `max_rel_change` is retried smaller.
+    - `max_turn_deg`: steps turning the tangent by more than this are retried smaller
+      (guards against branch jumping).
     - `max_points`: buffer size; the branch ends with ``RESULTS.max_branch_points`` if full.
     - `newton_steps`, `tol`: corrector iterations and max-norm residual tolerance.
     - `stability`, `floquet_steps`, `stable_tol`: Floquet multipliers at every point.
-    - `max_turn_deg`: steps turning the tangent by more than this are retried smaller
-      (guards against branch jumping).
     - `damped_start`: solve the start point with [`hypoidjax.solve_hbm`][] (optimistix Newton
       with a Levenberg-Marquardt fallback) instead of plain Newton; costs compile time, and the
       default linear start converges with plain Newton.
     - `dof`: the DOF whose mean/RMS/max/min are stored (the gear pair has one).
+    - `locate`, `omega_tol`: locate the folds, period doublings, Neimark-Sacker points and the
+      RMS peak between the points to `omega_tol` in Ω ([`hypoidjax.Branch.bifurcations`][]).
+    - `fold_merge`: consecutive located folds closer than this in Ω are one turning point (an
+      odd cluster, kept at its extreme Ω) or none (an even cluster): the microscopic back-and-forth
+      that truncation error makes at impact corners. ``0`` keeps every fold.
     - `throw`: raise if the branch did not end successfully (default: report `result`).
 
     **Returns:** a [`hypoidjax.Branch`][].
     """
+    args, opts = _prepare(
+        system, omega_min, omega_max, harmonics, samples, subharmonic, hb, formulation, start, start_omega, direction,
+        step, min_step, max_step, max_step_omega, turn_deg, max_rel_change, max_points, newton_steps, tol, stability,
+        floquet_steps, stable_tol, max_turn_deg, dof, damped_start,
+    )  # fmt: skip
+    return _finish(system, _continue(*args, opts), opts, locate, omega_tol, fold_merge, throw)
+
+
+def _finish(system, branch: Branch, opts: _Options, locate: bool, omega_tol: float, fold_merge: float, throw: bool):
+    if locate:
+        branch = _locate_all(system, branch, opts, omega_tol, fold_merge)
+    if throw:
+        branch = branch.result.error_if(branch, branch.result != RESULTS.successful)
+    return branch
+
+
+def _prepare(
+    system, omega_min, omega_max, harmonics, samples, subharmonic, hb, formulation, start, start_omega, direction,
+    step, min_step, max_step, max_step_omega, turn_deg, max_rel_change, max_points, newton_steps, tol, stability,
+    floquet_steps, stable_tol, max_turn_deg, dof, damped_start,
+):  # fmt: skip
+    """Validated arguments ``(args, opts)`` of the compiled loop `_continue`."""
     w = "continuation"
     hb = _discretisation(system, hb, formulation, harmonics, samples, subharmonic)
     lo, hi = float(omega_min), float(omega_max)
@@ -435,6 +692,13 @@ def continuation(
         raise ValueError(
             f"`{w}(step={step!r}, min_step={min_step!r}, max_step={max_step!r})`: expected "
             "0 < min_step <= step <= max_step."
+        )
+    for name, value in (("max_step_omega", max_step_omega), ("turn_deg", turn_deg), ("max_rel_change", max_rel_change)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"`{w}({name}={value!r})`: expected a finite value > 0.")
+    if not 0 < turn_deg <= max_turn_deg < 180:
+        raise ValueError(
+            f"`{w}(turn_deg={turn_deg!r}, max_turn_deg={max_turn_deg!r})`: expected 0 < turn_deg <= max_turn_deg < 180."
         )
     if not 0 <= dof < system.ndof:
         raise ValueError(f"`{w}(dof={dof!r})`: expected 0 <= dof < ndof = {system.ndof}.")
@@ -453,13 +717,20 @@ def continuation(
         step=jnp.asarray(step, float),
         min_step=jnp.asarray(min_step, float),
         max_step=jnp.asarray(max_step, float),
+        max_step_omega=jnp.asarray(max_step_omega, float),
         tol=jnp.asarray(tol, float),
         stable_tol=jnp.asarray(stable_tol, float),
         cos_max_turn=jnp.asarray(np.cos(np.deg2rad(max_turn_deg)), float),
+        turn=jnp.asarray(np.deg2rad(turn_deg), float),
+        max_rel_change=jnp.asarray(max_rel_change, float),
     )
-    lo_a, hi_a, st_a = jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(float(start_omega))
-    n, result, bufs = _continue(system, hb, lo_a, hi_a, st_a, x0, jnp.asarray(float(direction)), opts)
-    branch = _postprocess(system, hb, n, bufs, result, x0.shape, opts)
-    if throw:
-        branch = branch.result.error_if(branch, branch.result != RESULTS.successful)
-    return branch
+    args = (
+        system,
+        hb,
+        jnp.asarray(lo),
+        jnp.asarray(hi),
+        jnp.asarray(float(start_omega)),
+        x0,
+        jnp.asarray(float(direction)),
+    )
+    return args, opts

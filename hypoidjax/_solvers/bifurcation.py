@@ -1,0 +1,364 @@
+"""Test functions, defining systems and location of bifurcations along a branch (section 4.3).
+
+A branch ``R(x, Ω) = 0`` of periodic solutions (any discretisation of the protocol of
+[`hypoidjax.HarmonicBalance`][]) with unknowns ``u = (x, Ω)`` loses stability where a
+scalar test function changes sign between two neighbouring points:
+
+| kind | test function | where it vanishes |
+|---|---|---|
+| fold | ``τ_Ω``, the Ω-component of the unit tangent | turning point, ``dΩ/ds = 0`` |
+| period-doubling | ``Re ∏ (1 + μ_i)`` = ``det(Φ + I)`` | a real multiplier at −1 |
+| Neimark-Sacker | ``Re ∏_{i<j} (μ_i μ_j − 1)`` (bialternate product) | a complex pair on ``|μ| = 1`` |
+
+``μ_i`` are the Floquet multipliers of the monodromy ``Φ`` without the neutral rigid-mode pairs.
+A sign change of the bialternate product is a Neimark-Sacker point only when a complex pair is on
+the unit circle there (a real pair with ``μ_i μ_j = 1``, a neutral saddle, is not; it is discarded).
+
+Each bracket is located by regula falsi (Illinois) on the test function along the curve: the
+points of the bracket are parametrised by the distance ``s`` along their chord ``d`` and each
+trial point is corrected back onto the curve by a bordered Newton in the plane
+``d · (u - u_a) = s``. Iteration stops when the bracket's Ω-width is below `omega_tol` (default
+1e-9) and its ``s``-width below ``sqrt(omega_tol)`` (at a fold Ω is stationary in ``s``), so
+the located Ω is within about `omega_tol` of the zero of the discretisation's test function.
+
+[`hypoidjax.fold_system`][] and [`hypoidjax.period_doubling_system`][] are the minimally augmented
+defining systems ``G(u) = [R(x, Ω); g(u)]`` of the located points (``g`` the bordered-matrix
+test function), square and regular at a simple fold / period doubling: pure functions of
+``(system, u)`` to differentiate located points by the implicit function theorem.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Complex, Float
+
+from .floquet import default_floquet_steps, monodromy, system_multipliers
+
+
+#: Kinds of located points. ``"peak"`` is the located maximum of the RMS (not a bifurcation).
+KINDS = ("fold", "period-doubling", "neimark-sacker", "peak")
+FOLD, PERIOD_DOUBLING, NEIMARK_SACKER, PEAK = range(4)
+
+
+class BifurcationPoint(eqx.Module):
+    """A located point of a branch.
+
+    - `kind`: ``"fold"``, ``"period-doubling"``, ``"neimark-sacker"`` (or ``"peak"`` from
+      [`hypoidjax.Branch.peak`][]).
+    - `index`: the branch point just after the located point (the bracket is
+      ``(index - 1, index)``).
+    - `omega`: Ω. `coeffs`: all DOFs' harmonic coefficients ``(2R+1, ndof)``;
+      `unknowns`: the discretisation's unknowns (flattened).
+    - `multipliers`: Floquet multipliers there (largest modulus first, rigid modes removed).
+    - `mean`, `rms` (of the output DOF minus its mean), `xmax`, `xmin` of the output DOF;
+      `amplitude`: half its peak-to-peak value.
+    - `test`: the test function's value (≈ 0); `converged`: the corrector converged and the
+      bracket closed to `omega_tol`.
+
+    Unpacks as ``(index, kind, omega)``, the per-point label form of earlier versions.
+    """
+
+    kind: str = eqx.field(static=True)
+    index: int = eqx.field(static=True)
+    omega: Float[Array, ""]
+    coeffs: Float[Array, "ncoeff ndof"]
+    unknowns: Float[Array, " N"]
+    multipliers: Complex[Array, " m"]
+    mean: Float[Array, ""]
+    rms: Float[Array, ""]
+    xmax: Float[Array, ""]
+    xmin: Float[Array, ""]
+    amplitude: Float[Array, ""]
+    test: Float[Array, ""]
+    converged: Bool[Array, ""]
+
+    def __iter__(self):
+        return iter((self.index, self.kind, float(self.omega)))
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable summary (no coefficients)."""
+        mu = np.asarray(self.multipliers)
+        return {
+            "kind": self.kind,
+            "index": self.index,
+            "omega": float(self.omega),
+            "mean": float(self.mean),
+            "rms": float(self.rms),
+            "xmax": float(self.xmax),
+            "xmin": float(self.xmin),
+            "amplitude": float(self.amplitude),
+            "converged": bool(self.converged),
+            "multipliers": [[float(m.real), float(m.imag)] for m in mu[: min(4, len(mu))]],
+        }
+
+
+# ----------------------------------------------------------------------------- test functions
+def fold_test(tangent) -> Float[Array, ""]:
+    """Fold test function: the Ω-component of the unit tangent."""
+    return tangent[-1]
+
+
+def period_doubling_test(multipliers) -> Float[Array, ""]:
+    """Period-doubling test function ``Re ∏ (1 + μ_i) = det(Φ + I)``."""
+    return jnp.real(jnp.prod(1.0 + multipliers))
+
+
+def neimark_sacker_test(multipliers) -> Float[Array, ""]:
+    """Neimark-Sacker test function ``Re ∏_{i<j} (μ_i μ_j − 1)`` (the bialternate product)."""
+    m = multipliers.shape[0]
+    i, j = np.triu_indices(m, 1)
+    return jnp.real(jnp.prod(multipliers[i] * multipliers[j] - 1.0))
+
+
+def test_functions(multipliers, tangent) -> Float[Array, "3"]:
+    """``[fold, period-doubling, Neimark-Sacker]`` test functions of one point."""
+    return jnp.stack([fold_test(tangent), period_doubling_test(multipliers), neimark_sacker_test(multipliers)])
+
+
+def branch_tests(multipliers, domega_ds) -> np.ndarray:
+    """Test functions ``(P, 3)`` of every branch point from its stored multipliers and ``dΩ/ds``."""
+    mu = np.asarray(multipliers)
+    m = mu.shape[1]
+    i, j = np.triu_indices(m, 1)
+    pd = np.real(np.prod(1.0 + mu, axis=1))
+    ns = np.real(np.prod(mu[:, i] * mu[:, j] - 1.0, axis=1)) if m > 1 else np.ones(len(mu))
+    return np.stack([np.asarray(domega_ds, float), pd, ns], axis=1)
+
+
+# ----------------------------------------------------------------------------- corrector
+def tangent(jx, jw, t_prev):
+    """Unit null vector of ``[∂R/∂X, ∂R/∂Ω]`` bordered by (and oriented along) `t_prev`."""
+    a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), t_prev[None, :]], axis=0)
+    rhs = jnp.zeros(a.shape[0]).at[-1].set(1.0)
+    t = jnp.linalg.solve(a, rhs)
+    return t / jnp.linalg.norm(t)
+
+
+def bordered_newton(system, hb, shape, u_pred, border, tol, max_steps):
+    """Newton on ``R(u) = 0, border · (u - u_pred) = 0`` with the structured AFT Jacobian.
+
+    Returns ``(u, iterations, converged, ∂R/∂X, ∂R/∂Ω)`` with the Jacobian at the final `u`
+    (for the tangent); converged means the final residual max-norm is below `tol` and `u` is
+    finite. The loop stops early when the update or the residual is negligible.
+    """
+
+    def split(u):
+        return u[:-1].reshape(shape), u[-1]
+
+    def cond(c):
+        _, k, done = c[:3]
+        return (k < max_steps) & ~done
+
+    def body(c):
+        u, k, _, lin = c
+        r, jx, jw = lin
+        a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), border[None, :]], axis=0)
+        g = jnp.concatenate([r, jnp.dot(border, u - u_pred)[None]])
+        du = -jnp.linalg.solve(a, g)
+        u_new = u + du
+        lin_new = hb.linearise(system, *split(u_new))
+        small = jnp.max(jnp.abs(du)) < 1e-9 * (1 + jnp.max(jnp.abs(u_new)))
+        return u_new, k + 1, small | (jnp.max(jnp.abs(lin_new[0])) < 0.01 * tol), lin_new
+
+    lin0 = hb.linearise(system, *split(u_pred))
+    u, k, _, (r, jx, jw) = jax.lax.while_loop(cond, body, (u_pred, jnp.asarray(0), jnp.asarray(False), lin0))
+    rnorm = jnp.max(jnp.abs(r))
+    ok = jnp.isfinite(rnorm) & (rnorm < tol) & jnp.all(jnp.isfinite(u))
+    return u, k, ok, jx, jw
+
+
+def point_multipliers(system, hb, u, shape, floquet_steps: int):
+    """Multipliers (rigid modes removed) of the solution ``u = (x, Ω)``."""
+    x, w = u[:-1].reshape(shape), u[-1]
+    return system_multipliers(system, monodromy(system, hb, hb.full_coeffs(system, x, w), w, floquet_steps))
+
+
+def _rms(system, hb, u, shape, dof):
+    c = hb.full_coeffs(system, u[:-1].reshape(shape), u[-1])[:, dof]
+    return jnp.sqrt(0.5 * jnp.sum(c[1:] ** 2))
+
+
+# ----------------------------------------------------------------------------- defining systems
+def _bordered_scalar(a, border):
+    """``g`` of ``[[A, b], [cᵀ, 0]] [v; g] = [0; 1]``; zero exactly where `A` is singular.
+
+    ``border = (b, c)``; default the left and right singular vectors of the smallest singular
+    value of `A` (held constant under differentiation, as the method requires).
+    """
+    if border is None:
+        uu, _, vh = jnp.linalg.svd(jax.lax.stop_gradient(a))
+        b, c = uu[:, -1], vh[-1]
+    else:
+        b, c = border
+    n = a.shape[0]
+    big = jnp.concatenate([jnp.concatenate([a, b[:, None]], axis=1), jnp.concatenate([c, jnp.zeros(1)])[None]], axis=0)
+    return jnp.linalg.solve(big, jnp.zeros(n + 1).at[-1].set(1.0))[-1]
+
+
+def _split(system, hb, u):
+    shape = tuple(hb.unknown_shape(system))
+    return u[:-1].reshape(shape), u[-1]
+
+
+def fold_system(system, hb, u, border=None) -> Float[Array, " N+1"]:
+    """Minimally augmented fold system ``[R(x, Ω); g(x, Ω)]`` of ``u = [x_flat, Ω]``.
+
+    ``g`` is the bordered test function of ``∂R/∂x``; it vanishes exactly at a fold, and the
+    Jacobian of this square system is regular at a simple fold (differentiate located folds
+    through it by the implicit function theorem).
+
+    **Arguments:** `system`, `hb` (any discretisation), `u` ``(N + 1,)``, `border` optional
+    ``(b, c)`` border vectors (default: singular vectors at `u`, constant under autodiff).
+    """
+    x, w = _split(system, hb, u)
+    r, jx, _ = hb.linearise(system, x, w)
+    return jnp.concatenate([r, _bordered_scalar(jx, border)[None]])
+
+
+def period_doubling_system(system, hb, u, border=None, floquet_steps: int | None = None) -> Float[Array, " N+1"]:
+    """Minimally augmented period-doubling system ``[R(x, Ω); g(x, Ω)]`` of ``u = [x_flat, Ω]``.
+
+    ``g`` is the bordered test function of ``Φ + I`` (Φ the monodromy of the solution, from
+    [`hypoidjax.monodromy`][]); it vanishes where a multiplier is −1. Differentiable in forward
+    mode (use `jax.jacfwd`: the monodromy's matrix exponentials square a data-dependent number
+    of times).
+
+    **Arguments:** as [`hypoidjax.fold_system`][], plus `floquet_steps` (default
+    `default_floquet_steps(hb)`).
+    """
+    x, w = _split(system, hb, u)
+    r = hb.residual(system, x, w).ravel()
+    mono = monodromy(system, hb, hb.full_coeffs(system, x, w), w, floquet_steps or default_floquet_steps(hb))
+    a = mono + jnp.eye(mono.shape[0])
+    return jnp.concatenate([r, _bordered_scalar(a, border)[None]])
+
+
+# ----------------------------------------------------------------------------- location
+class _LocateOptions(eqx.Module):
+    floquet_steps: int = eqx.field(static=True)
+    stability: bool = eqx.field(static=True)
+    dof: int = eqx.field(static=True)
+    newton_steps: int = eqx.field(static=True)
+    max_iterations: int = eqx.field(static=True)
+    tol: Array
+    omega_tol: Array
+
+
+def _closed(sa, wa, sb, wb, opts):
+    """Whether the bracket locates Ω to `omega_tol`: its Ω-width is below that and, because
+    Ω is stationary in ``s`` at a fold (both ends can share an Ω far from the zero), its
+    width in ``s`` is below ``sqrt(omega_tol)`` (Ω then errs by ``κ s² / 2``)."""
+    return (jnp.abs(wb - wa) <= opts.omega_tol) & (sb - sa <= jnp.sqrt(opts.omega_tol))
+
+
+@eqx.filter_jit
+def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
+    """Regula falsi (Illinois) on test function `kind` between two points of the curve."""
+    shape = tuple(hb.unknown_shape(system))
+    chord = u_b - u_a
+    length = jnp.linalg.norm(chord)
+    d = chord / length
+
+    def evaluate(s):
+        u, _, ok, jx, jw = bordered_newton(system, hb, shape, u_a + s * d, d, opts.tol, opts.newton_steps)
+        t = tangent(jx, jw, d)
+        if opts.stability:
+            mu = point_multipliers(system, hb, u, shape, opts.floquet_steps)
+            tests = test_functions(mu, t)
+        else:
+            mu = jnp.full(n_mu, jnp.nan + 0j)
+            tests = jnp.stack([fold_test(t), jnp.nan, jnp.nan])
+        slope = jax.jvp(lambda uu: _rms(system, hb, uu, shape, opts.dof), (u,), (t,))[1]
+        return u, mu, jnp.concatenate([tests, slope[None]])[kind], ok
+
+    n_mu = jax.eval_shape(lambda u: point_multipliers(system, hb, u, shape, opts.floquet_steps), u_a).shape[0]
+    ua, mua, ga, oka = evaluate(jnp.zeros(()))
+    ub, mub, gb, okb = evaluate(length)
+
+    def cond(c):
+        k, sa, ga, wa, sb, gb, wb, *_ = c
+        return (k < opts.max_iterations) & ~_closed(sa, wa, sb, wb, opts) & (ga != 0) & (gb != 0)
+
+    def body(c):
+        k, sa, ga, wa, sb, gb, wb, side, u, mu, g, ok = c
+        s = (sa * gb - sb * ga) / (gb - ga)
+        s = jnp.where(jnp.isfinite(s) & (s > sa) & (s < sb), s, 0.5 * (sa + sb))
+        u, mu, g, ok_s = evaluate(s)
+        right = jnp.sign(g) == jnp.sign(gb)  # the zero is in [sa, s]
+        # Illinois: halve the stale end's value when the same end is kept twice.
+        ga_new = jnp.where(right, jnp.where(side == 1, 0.5 * ga, ga), g)
+        gb_new = jnp.where(right, g, jnp.where(side == -1, 0.5 * gb, gb))
+        sa_new, wa_new = jnp.where(right, sa, s), jnp.where(right, wa, u[-1])
+        sb_new, wb_new = jnp.where(right, s, sb), jnp.where(right, u[-1], wb)
+        side_new = jnp.where(right, 1, -1)
+        return k + 1, sa_new, ga_new, wa_new, sb_new, gb_new, wb_new, side_new, u, mu, g, ok & ok_s
+
+    pick_a = jnp.abs(ga) <= jnp.abs(gb)
+    init = (
+        jnp.asarray(0),
+        jnp.zeros(()),
+        ga,
+        ua[-1],
+        length,
+        gb,
+        ub[-1],
+        jnp.asarray(0),
+        jnp.where(pick_a, ua, ub),
+        jnp.where(pick_a, mua, mub),
+        jnp.where(pick_a, ga, gb),
+        oka & okb,
+    )
+    out = jax.lax.while_loop(cond, body, init)
+    k, _, ga, wa, _, gb, wb, _, u, mu, g, ok = out
+    bracketed = jnp.sign(ga) != jnp.sign(gb)
+    closed = _closed(out[1], wa, out[4], wb, opts) | (g == 0)
+    return u, mu, g, ok & bracketed & closed, k
+
+
+def locate_bifurcation(
+    system,
+    hb,
+    u_a,
+    u_b,
+    kind: str,
+    *,
+    tol: float = 1e-8,
+    omega_tol: float = 1e-9,
+    stability: bool = True,
+    floquet_steps: int | None = None,
+    dof: int = 0,
+    newton_steps: int = 12,
+    max_iterations: int = 60,
+):
+    """Locate the zero of test function `kind` between two branch points ``u = [x_flat, Ω]``.
+
+    **Arguments:**
+
+    - `system`, `hb`: the system and the discretisation of the branch.
+    - `u_a`, `u_b`: neighbouring branch points ``(N + 1,)`` whose test functions differ in sign.
+    - `kind`: ``"fold"``, ``"period-doubling"``, ``"neimark-sacker"`` or ``"peak"`` (zero of
+      the RMS slope along the curve).
+    - `tol`: corrector residual tolerance (max-norm); `omega_tol`: stop when the bracket's
+      Ω-width is below this.
+    - `stability`, `floquet_steps`: multipliers at the located point (needed for
+      period-doubling and Neimark-Sacker).
+    - `dof`: output DOF of the RMS.
+
+    **Returns:** ``(u, multipliers, test value, converged, iterations)``.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"`locate_bifurcation(kind={kind!r})`: expected one of {KINDS}.")
+    if kind in ("period-doubling", "neimark-sacker") and not stability:
+        raise ValueError(f"`locate_bifurcation(kind={kind!r})` needs `stability=True` (multipliers).")
+    opts = _LocateOptions(
+        floquet_steps=floquet_steps or default_floquet_steps(hb),
+        stability=stability,
+        dof=dof,
+        newton_steps=newton_steps,
+        max_iterations=max_iterations,
+        tol=jnp.asarray(tol, float),
+        omega_tol=jnp.asarray(omega_tol, float),
+    )
+    u_a, u_b = jnp.asarray(u_a, float), jnp.asarray(u_b, float)
+    return _locate(system, hb, u_a, u_b, jnp.asarray(KINDS.index(kind)), opts)

@@ -1,0 +1,207 @@
+"""Located bifurcations against closed forms, an independent Newton on the defining systems,
+the Mathieu transition curves and shooting on the exact flow map."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.optimize
+
+import hypoidjax as hj
+from hypoidjax._solvers.bifurcation import fold_system, period_doubling_system
+
+
+# ----------------------------------------------------------------------------- Duffing, H = 1
+DUFF = dict(mu=1.0, c=0.05, kappa=1.0, gamma=0.1, P=0.18)
+
+
+def _amplitude_equation(a2, w):
+    """``G(A², Ω)`` of the one-harmonic Duffing balance; zero on the solution curve."""
+    m, c, k, g, p = (DUFF[n] for n in ("mu", "c", "kappa", "gamma", "P"))
+    return a2 * ((k - m * w**2 + 0.75 * g * a2) ** 2 + (c * w) ** 2) - p**2
+
+
+def _closed_form_folds():
+    """Folds of the amplitude curve: ``G = 0`` and ``∂G/∂(A²) = 0``, by scipy."""
+    m, c, k, g = (DUFF[n] for n in ("mu", "c", "kappa", "gamma"))
+
+    def dg(a2, w):  # ∂G/∂(A²)
+        s = k - m * w**2 + 0.75 * g * a2
+        return s**2 + (c * w) ** 2 + 1.5 * g * a2 * s
+
+    out = []
+    for guess in ((8.0, 1.27), (1.0, 1.12)):
+        a2, w = scipy.optimize.fsolve(lambda z: [_amplitude_equation(*z), dg(*z)], guess, xtol=1e-13)
+        out.append(w)
+    return sorted(out)
+
+
+def _closed_form_peak():
+    """Largest amplitude: ``∂G/∂Ω = 0`` on ``G = 0``, i.e. ``κ - μΩ² + 3γA²/4 = c²/(2μ)`` and
+    ``A² ((c²/2μ)² + c²Ω²) = P²``."""
+    m, c, k, g, p = (DUFF[n] for n in ("mu", "c", "kappa", "gamma", "P"))
+    d = c * c / (2 * m)
+    amp = lambda w: p / np.sqrt(d * d + (c * w) ** 2)
+    w = scipy.optimize.brentq(lambda w: k - m * w**2 + 0.75 * g * amp(w) ** 2 - d, 1.0, 2.0, xtol=1e-15)
+    return w, amp(w)
+
+
+@pytest.fixture(scope="module")
+def duffing_branches():
+    duff = hj.Duffing(**DUFF)
+    kw = dict(harmonics=1, samples=16, max_points=800)
+    coarse = hj.continuation(duff, 0.5, 2.0, max_step_omega=0.05, **kw)
+    fine = hj.continuation(duff, 0.5, 2.0, max_step_omega=0.01, turn_deg=4.0, **kw)
+    return duff, coarse, fine
+
+
+def test_duffing_folds_and_peak_against_the_closed_form(duffing_branches):
+    _, coarse, fine = duffing_branches
+    expect = _closed_form_folds()
+    w_peak, a_peak = _closed_form_peak()
+    assert (w_peak, a_peak) == pytest.approx((1.266634, 2.841625), abs=1e-6)  # the README's values
+    for b in (coarse, fine):
+        folds = b.bifurcations("fold")
+        assert len(folds) == 2 and all(bool(p.converged) for p in folds)
+        assert sorted(float(p.omega) for p in folds) == pytest.approx(expect, abs=1e-6)
+        assert b.turning_points() == [float(p.omega) for p in folds]
+        # Amplitude at the located fold solves the amplitude equation.
+        for p in folds:
+            c = np.asarray(p.coeffs)[:, 0]
+            a2 = c[1] ** 2 + c[2] ** 2
+            assert abs(_amplitude_equation(a2, float(p.omega))) < 1e-8
+        peak = b.peak()
+        assert float(peak.omega) == pytest.approx(w_peak, abs=1e-6)
+        assert float(np.hypot(*np.asarray(peak.coeffs)[1:3, 0])) == pytest.approx(a_peak, abs=1e-6)
+        assert float(peak.rms) == pytest.approx(a_peak / np.sqrt(2), abs=1e-6)
+        # The located peak is not a grid point unless the grid hits it.
+        assert float(peak.rms) >= float(np.max(b.to_numpy()["rms"])) - 1e-12
+
+
+def test_located_points_do_not_depend_on_the_branch_resolution(duffing_branches):
+    _, coarse, fine = duffing_branches
+    assert len(coarse) < len(fine)
+    a = [(p.kind, float(p.omega)) for p in coarse.bifurcations()]
+    b = [(p.kind, float(p.omega)) for p in fine.bifurcations()]
+    assert [k for k, _ in a] == [k for k, _ in b]
+    assert np.allclose([w for _, w in a], [w for _, w in b], atol=1e-8, rtol=0)
+
+
+def test_fold_system_vanishes_at_the_located_fold_and_newton_on_it_agrees(duffing_branches):
+    duff, coarse, _ = duffing_branches
+    hb = coarse.hb
+    for p in coarse.bifurcations("fold"):
+        u = jnp.concatenate([p.unknowns, p.omega[None]])
+        g = fold_system(duff, hb, u)
+        assert float(jnp.max(jnp.abs(g))) < 1e-7
+        # Independent method: Newton on the augmented system [R; g] from a perturbed start.
+        z = u * (1 + 1e-3)
+        for _ in range(20):
+            z = z - jnp.linalg.solve(jax.jacfwd(lambda v: fold_system(duff, hb, v))(z), fold_system(duff, hb, z))
+        assert float(z[-1]) == pytest.approx(float(p.omega), abs=1e-9)
+        jac = jax.jacfwd(lambda v: fold_system(duff, hb, v))(z)
+        assert np.linalg.cond(np.asarray(jac)) < 1e8  # regular at a simple fold
+
+
+# ----------------------------------------------------------------------------- Mathieu
+@pytest.fixture(scope="module")
+def mathieu_trace():
+    hb = hj.HarmonicBalance(1, 8)
+
+    @jax.jit
+    def trace(delta):
+        return jnp.trace(hj.monodromy(hj.Mathieu(delta, 0.1), hb, jnp.zeros((3, 1)), 1.0, 512))
+
+    return lambda d: float(trace(jnp.asarray(d)))
+
+
+@pytest.mark.parametrize("expect, bracket", [(0.198781, (0.15, 0.25)), (0.298719, (0.25, 0.35))])
+def test_mathieu_period_doubling_boundaries(mathieu_trace, expect, bracket):
+    """The δ = 1/4 tongue's boundaries (trace Φ = -2) at ε = 0.1 and Ω = 1, by Brent in δ; the
+    continuation in Ω of the trivial solution of that Mathieu equation must locate its
+    period doubling at Ω = 1."""
+    delta = scipy.optimize.brentq(lambda d: mathieu_trace(d) + 2.0, *bracket, xtol=1e-13)
+    assert abs(delta - expect) < 2e-6
+    sys = hj.Mathieu(delta, 0.1)
+    b = hj.continuation(sys, 0.95, 1.05, harmonics=1, samples=8, floquet_steps=512, max_points=200)
+    pds = b.bifurcations("period-doubling")
+    assert len(pds) == 1 and bool(pds[0].converged)
+    assert float(pds[0].omega) == pytest.approx(1.0, abs=1e-6)
+    mu = np.asarray(pds[0].multipliers)
+    # Undamped, the pair meets at -1 (a double multiplier, sensitive as the square root).
+    assert np.max(np.abs(mu + 1)) < 1e-5 and abs(np.prod(1 + mu)) < 1e-10
+    u = jnp.concatenate([pds[0].unknowns, pds[0].omega[None]])
+    assert float(jnp.max(jnp.abs(period_doubling_system(sys, b.hb, u, floquet_steps=512)))) < 1e-6
+    # No Neimark-Sacker points from the undamped pair that stays on the unit circle.
+    assert not b.bifurcations("neimark-sacker")
+
+
+# ----------------------------------------------------------------------------- gear pair
+@pytest.fixture(scope="module")
+def baseline():
+    return hj.preset("ch3-baseline"), hj.continuation(hj.preset("ch3-baseline"), 0.2, 2.5, harmonics=8)
+
+
+def test_baseline_folds_once_and_segments_end_at_located_points(baseline):
+    _, b = baseline
+    folds = b.bifurcations("fold")
+    w = [float(p.omega) for p in folds]
+    assert len(w) == 4 and w[0] > w[1] < w[2] > w[3]
+    assert b.turning_points() == w
+    # No repeated fold: distinct folds differ in Ω or in the state (0.567 and 0.568 are the
+    # lower impact fold and the return fold of the upper branch).
+    for i, p in enumerate(folds):
+        for q in folds[i + 1 :]:
+            assert abs(float(p.omega) - float(q.omega)) > 2e-3 or abs(float(p.rms) - float(q.rms)) > 0.1
+    located = {float(p.omega) for p in b.bifurcations()}
+    segs = b.segments()
+    assert len(segs) >= 3
+    for s1, s2 in zip(segs[:-1], segs[1:]):
+        assert s1.stable != s2.stable
+        assert s1.omega[-1] == s2.omega[0] and s1.rms[-1] == s2.rms[0]  # shared end point
+        if s1.stop is not None:
+            assert float(s1.stop.omega) in located and s1.omega[-1] == float(s1.stop.omega)
+    pd = b.unstable_ranges("period-doubling")
+    assert pd and all(lo < hi for lo, hi in pd)
+    ends = {lo for lo, _ in pd} | {hi for _, hi in pd}
+    assert ends <= located | {0.2, 2.5}
+
+
+def _shoot(system, y, omega, iters=8):
+    """Periodic orbit by Newton on the period map ``P(y) - y`` (diffrax, central differences)."""
+    from hypoidjax._solvers.floquet import _period_map
+
+    period = system.period(jnp.asarray(omega))
+    for _ in range(iters):
+        py = _period_map(system, y[None], jnp.asarray(omega), period, 1e-11)[0]
+        mono = hj.flow_monodromy(system, y, omega)
+        y = y - jnp.linalg.solve(mono - jnp.eye(y.shape[0]), py - y)
+    return y, hj.flow_monodromy(system, y, omega)
+
+
+@pytest.mark.slow
+def test_baseline_period_doubling_points_against_shooting():
+    """The end of the period-doubling range near Ω = 1.8: the harmonic-balance located point
+    against the zero of det(Φ + I) of the exact flow map (Newton shooting, diffrax), located by
+    the secant method in Ω."""
+    pair = hj.preset("ch3-baseline")
+    b = hj.continuation(pair, 1.5, 2.5, harmonics=16)
+    pds = b.bifurcations("period-doubling")
+    assert len(pds) == 1
+    w_hbm = float(pds[0].omega)
+    assert w_hbm < 1.82
+    c = np.asarray(pds[0].coeffs)
+    y = jnp.asarray([c[0, 0] + c[1::2, 0].sum(), w_hbm * np.sum(np.arange(1, 17) * c[2::2, 0])])
+
+    def test_fn(w):
+        nonlocal y
+        y, mono = _shoot(pair, y, w)
+        return float(jnp.linalg.det(mono + jnp.eye(2)))
+
+    w0, w1 = w_hbm - 2e-3, w_hbm + 2e-3
+    g0, g1 = test_fn(w0), test_fn(w1)
+    assert g0 * g1 < 0
+    for _ in range(6):
+        w2 = w1 - g1 * (w1 - w0) / (g1 - g0)
+        w0, g0, w1, g1 = w1, g1, w2, test_fn(w2)
+    assert abs(w1 - w_hbm) < 5e-4
