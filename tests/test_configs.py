@@ -78,3 +78,14 @@ def test_schema_doc_lists_every_key():
     keys = [*SOLVER_OPTIONS, *INTEGRATION_OPTIONS, *PHYSICAL_FIELDS, *SCALAR_FIELDS, *SERIES_FIELDS]
     missing = [k for k in keys if not re.search(rf"`{re.escape(k)}`", doc)]
     assert not missing
+
+
+def test_integration_table_feeds_simulate_under_the_command_line(tmp_path):
+    # The options of tests/test_cli_analysis.py (shared compiled integrator); the config gives the rest.
+    fast = ["--transient", "60", "--record", "12", "--samples", "32", "--lyapunov-periods", "20", "--quiet"]
+    path = ROOT / "examples/configs/sweep_up.toml"
+    assert main(["simulate", str(path), "--omega", "0.45", "--out", str(tmp_path), *fast]) == 0
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["integration"]["n_transient"] == 60 and s["integration"]["samples_per_period"] == 32  # typed
+    assert s["integration"]["solver"] == "dopri8" and s["integration"]["atol"] == 1e-9  # from [integration]
+    assert s["period"] == 1 and s["mean"] == pytest.approx(1.175, abs=0.01)  # static deflection 1 + T̃p(1+η)

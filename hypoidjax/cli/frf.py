@@ -22,19 +22,6 @@ from ._common import (
 )
 
 
-BRANCH_COLUMNS = [
-    "omega",
-    "mean",
-    "rms",
-    "stable",
-    "xmax",
-    "xmin",
-    "max_abs_multiplier",
-    "bifurcation",
-    "newton_iterations",
-    "converged",
-]
-PHYSICAL_COLUMNS = ["frequency_hz", "mean_um", "rms_um"]
 FLAGS = {
     "--harmonics": "harmonics",
     "--samples": "samples",
@@ -42,52 +29,27 @@ FLAGS = {
     "--formulation": "formulation",
     "--omega-min": "omega_min",
     "--omega-max": "omega_max",
+    "--hz-min": "hz_min",
+    "--hz-max": "hz_max",
     "--max-points": "max_points",
     "--step": "step",
     "--tol": "tol",
 }
 
 
-def branch_rows(branch, scales=None) -> tuple[list[dict], list[str]]:
-    """The ``branch.csv`` rows and columns: summaries, the same in Hz and µm when `scales`
-    ([`hypoidjax.DimensionalScales`][]) are known, then the coefficients of the output DOF."""
-    d = branch.to_numpy()
-    mu = np.abs(d["multipliers"])
-    dof = branch.dof
-    ncoef = d["coeffs"].shape[1]
-    columns = BRANCH_COLUMNS + (PHYSICAL_COLUMNS if scales is not None else []) + [f"x{j}" for j in range(ncoef)]
-    rows = []
-    for i in range(len(d["omega"])):
-        row = dict(
-            omega=float(d["omega"][i]),
-            mean=float(d["mean"][i]),
-            rms=float(d["rms"][i]),
-            stable=bool(d["stable"][i]),
-            xmax=float(d["xmax"][i]),
-            xmin=float(d["xmin"][i]),
-            max_abs_multiplier=float(mu[i, 0]) if mu.shape[1] else float("nan"),
-            bifurcation=d["label"][i],
-            newton_iterations=int(d["iterations"][i]),
-            converged=bool(d["converged"][i]),
-        )
-        if scales is not None:
-            row["frequency_hz"] = float(scales.omega_to_hz(d["omega"][i]))
-            row["mean_um"] = float(scales.x_to_um(d["mean"][i]))
-            row["rms_um"] = float(scales.x_to_um(d["rms"][i]))
-        row.update({f"x{j}": float(v) for j, v in enumerate(d["coeffs"][i, :, dof])})
-        rows.append(row)
-    return rows, columns
-
-
-def bifurcation_records(branch) -> list[dict]:
-    """The located bifurcations of `branch` as JSON-serialisable dicts."""
+def bifurcation_records(branch, to_hz=None) -> list[dict]:
+    """The located bifurcations of `branch` as JSON-serialisable dicts (with the frequency in Hz
+    when `to_hz`, a function Ω → Hz, is given)."""
     out = []
     for p in branch.bifurcations():
         if hasattr(p, "to_dict"):
-            out.append(to_jsonable(p.to_dict()))
+            rec = to_jsonable(p.to_dict())
         else:
             index, kind, omega = p
-            out.append({"index": int(index), "kind": str(kind), "omega": float(omega)})
+            rec = {"index": int(index), "kind": str(kind), "omega": float(omega)}
+        if to_hz is not None:
+            rec["frequency_hz"] = float(to_hz(rec["omega"]))
+        out.append(rec)
     return out
 
 
@@ -131,6 +93,25 @@ def _peak(branch, scales) -> dict | None:
     return peak
 
 
+def _frequency_range(system, s: dict) -> None:
+    """Set ``omega_min``/``omega_max`` from ``hz_min``/``hz_max`` where those are given."""
+    from ..io.tables import hz_to_frequency
+
+    for key, target in (("hz_min", "omega_min"), ("hz_max", "omega_max")):
+        if s.get(key) is None:
+            continue
+        to_omega = hz_to_frequency(system)
+        if to_omega is None:
+            flag = "--" + key.replace("_", "-")
+            raise ValueError(
+                f"{flag} / config key 'solver.{key}' needs a model with physical scales ([physical], [scales] or "
+                "a geared rotor); give --omega-min/--omega-max instead"
+            )
+        if not s[key] > 0:
+            raise ValueError(f"--{key.replace('_', '-')} / config key 'solver.{key}' got {s[key]!r}; expected > 0 Hz")
+        s[target] = to_omega(s[key])
+
+
 def _check_settings(s: dict) -> None:
     import hypoidjax as hj
 
@@ -149,6 +130,20 @@ def _check_settings(s: dict) -> None:
         raise
 
 
+def _solved_system(config):
+    """The system the harmonic balance solves, and a note on any change made to it."""
+    system = config.system
+    if hasattr(system, "time_invariant") and config.kind == "geared-rotor":
+        return system.time_invariant(), "harmonic balance on the time-invariant (roller-pass averaged) supports"
+    return system, None
+
+
+def _observable_stats(system, branch):
+    from .._solvers.observables import branch_statistics
+
+    return branch_statistics(system, branch)
+
+
 def run_frf(spec: str, out, *, given: dict | None = None, cache: dict | None = None, progress=None) -> dict:
     """Compute and write the branch of `spec` (preset or TOML path) into folder `out`.
 
@@ -156,24 +151,32 @@ def run_frf(spec: str, out, *, given: dict | None = None, cache: dict | None = N
     Returns the run record, also written as ``out/run.json``.
     """
     import hypoidjax as hj
-    from hypoidjax.io.config import resolve_config
-    from hypoidjax.plotting.frf import frf_figure
+
+    from ..io.config import resolve_config
+    from ..io.tables import branch_table, frequency_to_hz, has_observables
+    from ..plotting.frf import frf_figure, observable_frf_figure
 
     config = resolve_config(spec)
-    if config.kind != "torsional":
-        raise ValueError(f"{spec!r}: `hypoidjax frf` is not yet supported for geared-rotor systems")
+    system, note = _solved_system(config)
     s = config.settings("solver", given)
+    _frequency_range(system, s)
     _check_settings(s)
+    physical = has_observables(system)
     out = prepare_output_dir(out)
     if progress is not None:
-        progress(f"frf {spec}: compiling and continuing over Ω in [{s['omega_min']}, {s['omega_max']}] ...")
-    branch, timing = _timed_branch(config.system, s)
-    scales = getattr(config.system, "scales", None)
-    rows, columns = branch_rows(branch, scales)
+        progress(f"frf {spec}: compiling and continuing over Ω in [{s['omega_min']:.6g}, {s['omega_max']:.6g}] ...")
+    branch, timing = _timed_branch(system, s)
+    stats = _observable_stats(system, branch) if physical and len(branch) else None
+    rows, columns, units = branch_table(branch, system, stats)
     write_csv(out / "branch.csv", rows, columns)
     nu, r = s["subharmonic"], s["harmonics"]
-    frf_figure(branch, out / "frf.png", title=f"{config.source}: period-{nu}, R = {r}", scales=scales)
+    title = f"{config.source}: period-{nu}, R = {r}"
+    if stats is not None:
+        observable_frf_figure(branch, rows, out / "frf.png", title=title)
+    else:
+        frf_figure(branch, out / "frf.png", title=title, scales=getattr(system, "scales", None))
     s["samples"] = branch.hb.n_samples
+    to_hz = frequency_to_hz(system)
     record = {
         "version": hj.__version__,
         "config": spec,
@@ -190,9 +193,19 @@ def run_frf(spec: str, out, *, given: dict | None = None, cache: dict | None = N
         "compilation_cache": cache,
         "result": branch.result_message(),
         "turning_points": branch.turning_points(),
-        "bifurcations": bifurcation_records(branch),
-        "peak": _peak(branch, scales),
+        "bifurcations": bifurcation_records(branch, to_hz),
+        "peak": _peak(branch, getattr(system, "scales", None)),
+        "units": units,
     }
+    if note:
+        record["note"] = note
+    if stats is not None and "mesh_force" in stats and len(branch):
+        i = int(np.argmax(stats["mesh_force"]["rms"]))
+        record["peak_dynamic_mesh_force"] = {
+            "omega": float(branch.omega[i]),
+            "mesh_frequency_hz": float(to_hz(branch.omega[i])) if to_hz else None,
+            "dynamic_mesh_force_N": float(stats["mesh_force"]["rms"][i]),
+        }
     write_json(out / "run.json", record)
     return record
 

@@ -119,6 +119,10 @@ SOLVER_OPTIONS = {
     ),
     "omega_min": Option(float, 0.2, "dimensionless Ω", "low end of the frequency range"),
     "omega_max": Option(float, 2.5, "dimensionless Ω", "high end of the frequency range"),
+    "hz_min": Option(float, None, "Hz", "low end in mesh frequency (models with physical scales; overrides omega_min)"),
+    "hz_max": Option(
+        float, None, "Hz", "high end in mesh frequency (models with physical scales; overrides omega_max)"
+    ),
     "max_points": Option(int, 2000, "1", "branch buffer size"),
     "step": Option(float, 0.02, "arc length", "initial continuation step"),
     "min_step": Option(float, 1e-6, "arc length", "smallest continuation step before giving up"),
@@ -239,7 +243,12 @@ class Config:
     def model_table(self) -> dict:
         """The model as a complete ``[model]`` table (dimensionless fields; torsional only)."""
         if self.kind != "torsional":
-            return {"kind": self.kind, **_table("model", self.raw.get("model", {}))}
+            table = dict(_table("model", self.raw.get("model", {})))
+            if not self.raw:  # a preset name
+                table["preset"] = self.source
+            elif "preset" in self.raw:
+                table["preset"] = self.raw["preset"]
+            return {"kind": self.kind, **{k: v for k, v in table.items() if k != "kind"}}
         d = self.system.to_dict()
         d.pop("omega_n", None)
         d.pop("backlash", None)
@@ -259,7 +268,7 @@ class Config:
         for key, rule in self.derived.items():
             lines.append(f"# derived: {key} = {rule}")
         if self.kind != "torsional":
-            lines.append(dump_toml({k: v for k, v in self.raw.items() if k not in TABLES}))
+            lines.append(dump_toml({"model": self.model_table()}))
         else:
             model_notes = {k: ("", v) for k, v in (SCALAR_FIELDS | SERIES_FIELDS).items()}
             lines.append(dump_toml({"model": self.model_table()}, units=model_notes))
@@ -374,13 +383,22 @@ def _torsional(cfg: dict) -> tuple[TorsionalGearPair, dict]:
 
 
 def _geared_rotor(cfg: dict):
+    """The geared rotor of the ``[model]`` table (``kind = "geared-rotor"``, ``preset``, overrides)."""
     try:
         from .._systems.rotor_presets import rotor_from_config
     except ImportError:
         raise ValueError(
             "config key 'model.kind' = 'geared-rotor': geared-rotor configs are not available in this build"
         ) from None
-    return rotor_from_config({k: v for k, v in cfg.items() if k not in TABLES})
+    for key in cfg:
+        if key not in ("preset", "model", *TABLES):
+            raise _bad(key, cfg[key], "no such table for a geared-rotor config ([model], [solver], [integration])")
+    table = dict(cfg["model"])
+    if "preset" in cfg:
+        if "preset" in table:
+            raise _bad("preset", cfg["preset"], "the preset once: at the top or in [model], not both")
+        table["preset"] = cfg["preset"]
+    return rotor_from_config(table)
 
 
 def resolve(cfg: dict, source: str = "<config>") -> Config:

@@ -124,3 +124,69 @@ def frf_figure(branch, path, title: str = "", log: bool = True, scales=None):
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
+
+
+def _interpolated(branch, omega_grid, values, p) -> float:
+    """`values` at located point `p` by linear interpolation in Ω between its bracketing points."""
+    i = int(p.index)
+    if i <= 0 or i >= len(values):
+        return float(values[min(max(i, 0), len(values) - 1)])
+    w0, w1 = float(omega_grid[i - 1]), float(omega_grid[i])
+    f = 0.0 if w1 == w0 else (float(p.omega) - w0) / (w1 - w0)
+    return float(values[i - 1] + f * (values[i] - values[i - 1]))
+
+
+def plot_series(ax, branch, x, y, label: str | None = None, color=None, seen: set | None = None, **kw):
+    """`y` against `x` (arrays over the branch's points): stable solid, unstable dashed, with the
+    located bifurcations marked at their Ω (values interpolated between the bracketing points)."""
+    d = branch.to_numpy()
+    stable = np.asarray(d["stable"], bool)
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    first = True
+    for _, seg_y, s in _segments_of_arrays(np.arange(len(y)), np.column_stack([x, y]), stable):
+        (line,) = ax.plot(
+            seg_y[:, 0], seg_y[:, 1], "-" if s else "--", color=color, label=label if first else None, **kw
+        )
+        color, first = line.get_color(), False
+    seen = set() if seen is None else seen
+    omega = np.asarray(d["omega"], float)
+    for p in located_points(branch):
+        marker, name = BIFURCATION_MARKERS[p.kind]
+        ax.plot(
+            [_interpolated(branch, omega, x, p)],
+            [_interpolated(branch, omega, y, p)],
+            marker,
+            color=color,
+            mfc="none",
+            ms=6,
+            label=name if p.kind not in seen else None,
+            zorder=5,
+        )
+        seen.add(p.kind)
+    return color
+
+
+def observable_frf_figure(branch, rows, path, title: str = ""):
+    """Write the dynamic mesh force [N] and the bearings' dynamic radial reactions [N] against the
+    mesh frequency [Hz] of a branch table (rows of [`hypoidjax.io.tables.branch_table`][])."""
+    fig, axes = new_figure(2, 1, (7, 3.6), sharex=True)
+    a1, a2 = axes[0, 0], axes[1, 0]
+    hz = np.array([r["mesh_frequency_hz"] for r in rows])
+    seen: set = set()
+    if rows and "dynamic_mesh_force_N" in rows[0]:
+        plot_series(
+            a1, branch, hz, [r["dynamic_mesh_force_N"] for r in rows], label="HBM: RMS of F_m − mean", seen=seen
+        )
+    a1.set_ylabel("dynamic mesh force [N]")
+    radial = sorted(k for k in (rows[0] if rows else {}) if k.endswith("_radial_rms_N"))
+    seen2: set = set()
+    for k in radial:
+        plot_series(a2, branch, hz, [r[k] for r in rows], label=k.split("_")[0] + " radial", seen=seen2)
+    a2.set_ylabel("dynamic radial bearing reaction [N]")
+    a2.set_xlabel("mesh frequency [Hz]")
+    for ax in (a1, a2):
+        stability_legend(ax)
+        ax.legend(fontsize=7, loc="best")
+    if title:
+        fig.suptitle(title)
+    return save_figure(fig, path)
