@@ -22,16 +22,19 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 EXAMPLES = sorted((ROOT / "examples" / "configs").glob("*.toml"))
 # R = 8 and the default buffer: the compiled continuation of tests/test_cli_frf.py is reused.
 QUICK = ["--harmonics", "8", "--omega-min", "0.3", "--omega-max", "0.4", "--quiet"]
-# Examples whose model has another pytree structure (scales, longer series) compile afresh.
-OWN_COMPILE = {"physical_table_3_2", "dimensionless_custom"}
+# Examples whose model has another pytree structure (scales, longer series) compile afresh;
+# the geared rotor takes half a minute to build and minutes to compile.
+OWN_COMPILE = {"physical_table_3_2", "dimensionless_custom", "geared_rotor_ch5"}
+SLOW_BUILD = {"geared_rotor_ch5"}
 RUNS = [pytest.param(p, marks=pytest.mark.slow) if p.stem in OWN_COMPILE else p for p in EXAMPLES]
+LOADS = [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW_BUILD else p for p in EXAMPLES]
 
 
 def test_there_are_examples():
     assert len(EXAMPLES) >= 4
 
 
-@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", LOADS, ids=lambda p: p.stem)
 def test_example_loads_and_dumps_a_config_that_loads_back(path, capsys):
     config = resolve_config(str(path))
     assert config.system.ndof >= 1
@@ -39,6 +42,7 @@ def test_example_loads_and_dumps_a_config_that_loads_back(path, capsys):
     import tomllib
 
     again = resolve(tomllib.loads(capsys.readouterr().out))
+    assert again.kind == config.kind
     if config.kind == "torsional":
         assert again.system.to_dict() == config.system.to_dict()  # repr floats round-trip exactly
 
@@ -46,14 +50,18 @@ def test_example_loads_and_dumps_a_config_that_loads_back(path, capsys):
 @pytest.mark.parametrize("path", RUNS, ids=lambda p: p.stem)
 def test_example_quick_frf_run(path, tmp_path):
     out = tmp_path / path.stem
-    assert main(["frf", str(path), "--out", str(out), *QUICK]) == 0
+    quick = ["--harmonics", "3", "--hz-min", "200", "--hz-max", "210", "--quiet"] if "rotor" in path.stem else QUICK
+    assert main(["frf", str(path), "--out", str(out), *quick]) == 0
     rec = json.loads((out / "run.json").read_text())
     assert rec["result"] == "successful" and rec["points"] > 2
-    assert rec["solver"]["harmonics"] == 8
+    assert rec["solver"]["harmonics"] == int(quick[1])
     header = (out / "branch.csv").read_text().splitlines()[0].split(",")
     assert header[:4] == ["omega", "mean", "rms", "stable"]
     if rec.get("scales"):
         assert {"frequency_hz", "rms_um"} <= set(header)
+    if rec["kind"] == "geared-rotor":
+        assert {"mesh_frequency_hz", "dynamic_mesh_force_N", "bearing1_radial_rms_N"} <= set(header)
+        assert rec["units"]["mesh_frequency_hz"] == "Hz"
 
 
 def test_physical_example_derives_the_dimensionless_model():

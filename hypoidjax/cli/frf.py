@@ -93,12 +93,13 @@ def _peak(branch, scales) -> dict | None:
     return peak
 
 
-def _frequency_range(system, s: dict) -> None:
-    """Set ``omega_min``/``omega_max`` from ``hz_min``/``hz_max`` where those are given."""
+def _frequency_range(system, s: dict, given: dict) -> None:
+    """Set ``omega_min``/``omega_max`` from ``hz_min``/``hz_max`` where those are given (a bound
+    typed on the command line wins over the config's bound in the other unit)."""
     from ..io.tables import hz_to_frequency
 
     for key, target in (("hz_min", "omega_min"), ("hz_max", "omega_max")):
-        if s.get(key) is None:
+        if s.get(key) is None or (given.get(target) is not None and given.get(key) is None):
             continue
         to_omega = hz_to_frequency(system)
         if to_omega is None:
@@ -158,8 +159,9 @@ def run_frf(spec: str, out, *, given: dict | None = None, cache: dict | None = N
 
     config = resolve_config(spec)
     system, note = _solved_system(config)
+    given = given or {}
     s = config.settings("solver", given)
-    _frequency_range(system, s)
+    _frequency_range(system, s, given)
     _check_settings(s)
     physical = has_observables(system)
     out = prepare_output_dir(out)

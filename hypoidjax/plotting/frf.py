@@ -61,22 +61,18 @@ def plot_branch(ax, branch_or_dict, quantity: str = "rms", label: str | None = N
     return color
 
 
+def _mark(ax, p, x: float, y: float, color, seen: set) -> None:
+    """One located point `p` at ``(x, y)``; its kind's legend entry the first time only."""
+    marker, name = BIFURCATION_MARKERS[p.kind]
+    ax.plot([x], [y], marker, color=color, mfc="none", ms=6, label=name if p.kind not in seen else None, zorder=5)
+    seen.add(p.kind)
+
+
 def mark_bifurcations(ax, branch, quantity: str = "rms", color="k", seen: set | None = None) -> set:
     """Mark the located bifurcations of `branch`; each kind gets a legend entry once per `seen`."""
     seen = set() if seen is None else seen
     for p in located_points(branch):
-        marker, name = BIFURCATION_MARKERS[p.kind]
-        ax.plot(
-            [float(p.omega)],
-            [float(getattr(p, quantity))],
-            marker,
-            color=color,
-            mfc="none",
-            ms=6,
-            label=name if p.kind not in seen else None,
-            zorder=5,
-        )
-        seen.add(p.kind)
+        _mark(ax, p, float(p.omega), float(getattr(p, quantity)), color, seen)
     return seen
 
 
@@ -126,7 +122,7 @@ def frf_figure(branch, path, title: str = "", log: bool = True, scales=None):
     return save_figure(fig, path)
 
 
-def _interpolated(branch, omega_grid, values, p) -> float:
+def _interpolated(omega_grid, values, p) -> float:
     """`values` at located point `p` by linear interpolation in Ω between its bracketing points."""
     i = int(p.index)
     if i <= 0 or i >= len(values):
@@ -151,18 +147,7 @@ def plot_series(ax, branch, x, y, label: str | None = None, color=None, seen: se
     seen = set() if seen is None else seen
     omega = np.asarray(d["omega"], float)
     for p in located_points(branch):
-        marker, name = BIFURCATION_MARKERS[p.kind]
-        ax.plot(
-            [_interpolated(branch, omega, x, p)],
-            [_interpolated(branch, omega, y, p)],
-            marker,
-            color=color,
-            mfc="none",
-            ms=6,
-            label=name if p.kind not in seen else None,
-            zorder=5,
-        )
-        seen.add(p.kind)
+        _mark(ax, p, _interpolated(omega, x, p), _interpolated(omega, y, p), color, seen)
     return color
 
 
