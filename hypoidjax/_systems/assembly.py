@@ -443,7 +443,12 @@ class Assembly(AbstractSystem):
 
     def reference_state(self):
         """Static equilibrium (period-averaged force zero, zero mean along the rigid modes)."""
-        return self.static_equilibrium()
+        return _static_equilibrium(self)
+
+
+@eqx.filter_jit
+def _static_equilibrium(system: Assembly):
+    return system.static_equilibrium()
 
 
 def count_rigid_modes(mass, stiffness, rtol: float = 1e-9) -> int:

@@ -11,11 +11,13 @@ bearings; everything else is a named parameter of [`table_5_1_rotor`][] with its
   `stiffness_variation` = 2.5 kN/mm (so 55-60 kN/mm as in Fig 5.7), the light-load mesh is
   time-invariant.
 - **Unloaded transmission error**: ``e0 = te_amplitude · sin φ`` with 20 µm (heavy) and
-  10 µm (light): assumed (the text gives no TE for chapter 5).
+  6 µm (light): assumed (the text gives no TE for chapter 5). Away from resonance the dynamic
+  mesh force is about ``k_m e0`` (60 N/µm), so the light case keeps contact there and loses it
+  near the 115 Hz and 360 Hz resonances (linear estimate 300 and 170 N/µm).
 - **Half backlash** b = 50 µm (assumed; the heavy-load case never leaves contact).
-- **Engine torque**: 400 N m (heavy: static mesh force ≈ 13.7 kN, static deflection ≈ 240 µm,
-  far above the dynamic TE) and 25 N m (light: ≈ 0.86 kN, 15 µm, comparable to the TE, so
-  contact is lost near resonance). Assumed.
+- **Engine torque**: 400 N m (heavy: static mesh force ≈ 13.7 kN, static deflection ≈ 240 µm;
+  the largest linear dynamic mesh force, ≈ 6 kN near 115 Hz, stays below it) and 25 N m
+  (light: ≈ 0.86 kN, 15 µm). Assumed.
 - **Damping**: mesh damping ratio 0.05 on the effective torsional mass, structural modal
   damping ratio 0.02 (assumed).
 - **Bearings**: Table 5.1's rollers on the Fig 5.5 layout (shaft diameters 50/60 mm,
@@ -25,6 +27,8 @@ bearings; everything else is a named parameter of [`table_5_1_rotor`][] with its
   2510-2550 kN/mm k_xx band (with axial preload only the stiffness would not vary with the
   orbit; the same ratio and factor are used for all four bearings: assumed).
 """
+
+import functools
 
 import jax.numpy as jnp
 import numpy as np
@@ -60,7 +64,7 @@ BEARING_CALIBRATION = dict(radial_to_axial=2.1776091907768, length_factor=0.6240
 
 LOAD_CASES = {
     "heavy": dict(engine_torque=400.0, stiffness_variation=2.5e6, te_amplitude=20e-6),
-    "light": dict(engine_torque=25.0, stiffness_variation=0.0, te_amplitude=10e-6),
+    "light": dict(engine_torque=25.0, stiffness_variation=0.0, te_amplitude=6e-6),
 }
 
 DEFAULTS = dict(
@@ -123,20 +127,31 @@ def _params(overrides: dict) -> dict:
 
 
 def table_5_1_supports(bearings: str = "ti", **overrides):
-    """Pinion and gear supports of Fig 5.5 (bearings 1-2 and 3-4), time-invariant or varying."""
+    """Pinion and gear supports of Fig 5.5 (bearings 1-2 and 3-4), time-invariant or varying.
+
+    Built once per distinct set of values in a process (the bearing operating points and
+    condensations take seconds to compile); the returned modules are immutable.
+    """
     p = _params({**overrides, "bearings": bearings})
-    tv = p["bearings"] == "tv"
+    return _supports(
+        p["bearings"] == "tv", float(p["radial_to_axial"]), float(p["length_factor"]), int(p["elements_per_span"])
+    )
+
+
+@functools.lru_cache(maxsize=16)
+def _supports(tv: bool, radial_to_axial: float, length_factor: float, elements_per_span: int):
     out = []
     for body, numbers, teeth in (("pinion", (1, 2), TABLE_5_1["teeth"][0]), ("gear", (3, 4), TABLE_5_1["teeth"][1])):
-        asm = shaft_assembly_example(
-            body,
-            "5.1",
-            radial_to_axial=p["radial_to_axial"],
-            length_factor=p["length_factor"],
-            elements_per_span=p["elements_per_span"],
-        )
+        asm = _shaft(body, radial_to_axial, length_factor, elements_per_span)
         out.append(support_from_assembly(asm, numbers, time_varying=tv, n_teeth=teeth))
     return tuple(out)
+
+
+@functools.lru_cache(maxsize=16)
+def _shaft(body: str, radial_to_axial: float, length_factor: float, elements_per_span: int):
+    return shaft_assembly_example(
+        body, "5.1", radial_to_axial=radial_to_axial, length_factor=length_factor, elements_per_span=elements_per_span
+    )
 
 
 def table_5_1_rotor(**overrides) -> GearedRotor:
@@ -189,6 +204,10 @@ ROTOR_PRESETS = {
 }
 
 
+_POSITIVE = ("mesh_stiffness", "backlash", "pinion_mean_radius", "pressure_angle", "engine_torque", "length_factor")
+_NONNEGATIVE = ("mesh_damping_ratio", "structural_damping_ratio", "stiffness_variation", "radial_to_axial")
+
+
 def rotor_from_config(d: dict) -> GearedRotor:
     """A rotor from a TOML ``[model]`` table: ``kind = "geared-rotor"``, ``preset = "ch5-..."``, overrides.
 
@@ -214,6 +233,10 @@ def rotor_from_config(d: dict) -> GearedRotor:
                 raise ValueError(f"`model.{key}` got {val!r}; expected an integer >= 1.")
         elif isinstance(val, bool) or not isinstance(val, (int, float)) or not np.isfinite(val):
             raise ValueError(f"`model.{key}` got {val!r}; expected a finite number.")
+        elif key in _POSITIVE and val <= 0:
+            raise ValueError(f"`model.{key}` got {val!r}; expected a number > 0.")
+        elif key in _NONNEGATIVE and val < 0:
+            raise ValueError(f"`model.{key}` got {val!r}; expected a number >= 0.")
     p = {"load": load, "bearings": b, **d}
     try:
         return table_5_1_rotor(**p)
