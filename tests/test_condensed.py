@@ -9,12 +9,17 @@ import pytest
 
 import hypoidjax as hj
 from hypoidjax._solvers.condensed import CondensedHarmonicBalance
-from hypoidjax._solvers.floquet import floquet, monodromy, sorted_multipliers, system_multipliers
+from hypoidjax._solvers.floquet import _force_jacobians, floquet, monodromy, sorted_multipliers, system_multipliers
 from hypoidjax._solvers.hbm import HarmonicBalance, solve_hbm
 from hypoidjax._system import AbstractSystem, LinearStructure
 from hypoidjax._systems.torsional import backlash
 
 from helpers import finite_difference_jacobian
+
+
+def solve(system, omega, hb, start=None):
+    """`solve_hbm` with Ω as an array and one tolerance, so that compiled solves are shared."""
+    return solve_hbm(system, jnp.asarray(omega, float), hb, start, atol=1e-12, rtol=1e-12)
 
 
 def _arr(x):
@@ -240,9 +245,9 @@ def hbs():
 def test_condensed_equals_full_solution(hbs, make, omega):
     full, cond = hbs
     system = make()
-    sc = solve_hbm(system, omega, cond, atol=1e-12, rtol=1e-12)
+    sc = solve(system, omega, cond)
     assert bool(sc.converged)
-    sf = solve_hbm(system, omega, full, sc.coeffs, atol=1e-12, rtol=1e-12)
+    sf = solve(system, omega, full, sc.coeffs)
     assert bool(sf.converged)
     scale = np.max(np.abs(sf.coeffs))
     np.testing.assert_allclose(sc.coeffs, sf.coeffs, atol=1e-9 * scale, rtol=0)
@@ -265,7 +270,7 @@ def test_condensed_linear_receptance_closed_form(hbs):
     hc = np.asarray(s.K - omega**2 * s.M + 1j * omega * s.C)
     f = np.asarray(system.f1)
     system0 = eqx.tree_at(lambda x: x.hc, system, jnp.zeros(3))  # constant direction
-    sol0 = solve_hbm(system0, omega, cond, atol=1e-13, rtol=1e-13)
+    sol0 = solve(system0, omega, cond)
     assert bool(sol0.converged)
     # the contact never opens, so the dead zone only shifts the mean by b along h0
     _, q, _, _ = cond.aft.states(sol0.coeffs, omega)
@@ -282,13 +287,14 @@ def test_condensed_linear_receptance_closed_form(hbs):
 def test_condensed_jacobian_matches_finite_differences(hbs, make, omega):
     full, cond = hbs
     system = make()
-    x = solve_hbm(system, omega, cond).unknowns
+    x = solve(system, omega, cond).unknowns
     x = x + 0.01 * jnp.sin(jnp.arange(x.size).reshape(x.shape))
-    r, jx, jw = cond.linearise(system, x, omega)
-    np.testing.assert_allclose(r, cond.residual(system, x, omega).ravel(), atol=1e-14)
-    fd = finite_difference_jacobian(lambda y: cond.residual(system, y, omega), x, eps=1e-6)
+    r, jx, jw = eqx.filter_jit(cond.linearise)(system, x, omega)
+    res = eqx.filter_jit(cond.residual)
+    np.testing.assert_allclose(r, res(system, x, omega).ravel(), atol=1e-14)
+    fd = finite_difference_jacobian(lambda y: res(system, y, omega), x, eps=1e-6)
     np.testing.assert_allclose(jx, fd, atol=1e-6 * np.max(np.abs(fd)))
-    fdw = finite_difference_jacobian(lambda w: cond.residual(system, x, w[0]), np.array([omega]), eps=1e-6)
+    fdw = finite_difference_jacobian(lambda w: res(system, x, w[0]), np.array([omega]), eps=1e-6)
     np.testing.assert_allclose(jw, fdw[:, 0], atol=1e-6 * np.max(np.abs(fdw)))
     auto = jax.jacfwd(lambda y: cond.residual(system, y, omega).ravel())(x).reshape(jx.shape)
     np.testing.assert_allclose(jx, auto, atol=1e-12 * np.max(np.abs(auto)))
@@ -311,6 +317,11 @@ def test_structure_reproduces_force(hbs):
                 + s.basis @ system.reduced_force(t, s.basis.T @ q, s.basis.T @ v, 1.3)
             )
             np.testing.assert_allclose(lhs, rhs, atol=1e-13)
+            # Floquet's structured force Jacobians equal autodiff of the full force
+            jq, jv = _force_jacobians(system, t, q, v, 1.3)
+            aq, av = jax.jacfwd(system.force, argnums=(1, 2))(t, q, v, 1.3)
+            np.testing.assert_allclose(jq, aq, atol=1e-12)
+            np.testing.assert_allclose(jv, av, atol=1e-12)
 
 
 def test_rigid_mode_gauge(hbs):
@@ -319,24 +330,30 @@ def test_rigid_mode_gauge(hbs):
     full, cond = hbs
     system = driveline()
     omega = 1.5
-    sol = solve_hbm(system, omega, full)
+    sol = solve(system, omega, full)
     assert bool(sol.converged)
     phi = np.asarray(system.rigid_modes())[:, 0]
     assert abs(float(phi @ sol.coeffs[0])) < 1e-10
-    _, jx, _ = full.linearise(system, sol.coeffs, omega)
+    _, jx, _ = eqx.filter_jit(full.linearise)(system, sol.coeffs, omega)
     assert np.linalg.cond(np.asarray(jx)) < 1e8
     shifted = sol.coeffs.at[0].add(0.37 * phi)
-    raw = full._raw_residual(system, shifted, omega)
+    raw = eqx.filter_jit(full._raw_residual)(system, shifted, omega)
     assert float(jnp.max(jnp.abs(raw))) < 1e-9
     assert float(jnp.max(jnp.abs(full.rigid_load(system, sol.coeffs, omega)))) < 1e-10
     # condensed: the same gauge, the same rigid-mode load
     xc = cond.reduce_coeffs(system, sol.coeffs, omega)
     np.testing.assert_allclose(cond.full_coeffs(system, xc, omega), sol.coeffs, atol=1e-9)
     assert float(jnp.max(jnp.abs(cond.rigid_load(system, xc, omega)))) < 1e-10
-    # unbalanced torques: the gauged Newton converges but the solver refuses the point
-    bad = BadLoad(system)
-    for hb in (full, cond):
-        s = solve_hbm(bad, omega, hb)
+
+
+@pytest.mark.slow
+def test_unbalanced_rigid_load_is_refused(hbs):
+    """Unbalanced torques: the gauged Newton converges, but no periodic solution exists and
+    `solve_hbm` refuses the point (both formulations)."""
+    bad = BadLoad(driveline())
+    omega = 1.5
+    for hb in hbs:
+        s = solve(bad, omega, hb)
         assert not bool(s.converged)
         assert float(jnp.max(jnp.abs(hb.rigid_load(bad, s.unknowns, omega)))) > 1e-3
 
@@ -376,10 +393,10 @@ def test_system_multipliers_match_the_system_without_the_rigid_mode(hbs):
     full, _ = hbs
     system = driveline()
     omega = 1.5
-    sol = solve_hbm(system, omega, full)
+    sol = solve(system, omega, full)
     assert bool(sol.converged)
     steps = 128
-    mono = monodromy(system, full, sol.coeffs, jnp.asarray(omega), steps)
+    mono = eqx.filter_jit(monodromy)(system, full, sol.coeffs, jnp.asarray(omega), steps)
     mu = system_multipliers(system, mono)
     assert mu.shape == (2 * system.ndof - 2,)
     everything = np.asarray(sorted_multipliers(mono))
@@ -390,7 +407,7 @@ def test_system_multipliers_match_the_system_without_the_rigid_mode(hbs):
     red = Reduced(system, t)
     mm = np.asarray(t.T @ system.mass_matrix() @ t)
     p = np.linalg.solve(mm, np.asarray(t.T @ system.mass_matrix()) @ np.asarray(sol.coeffs).T).T
-    mono_r = monodromy(red, full, jnp.asarray(p), jnp.asarray(omega), steps)
+    mono_r = eqx.filter_jit(monodromy)(red, full, jnp.asarray(p), jnp.asarray(omega), steps)
     mu_r = np.asarray(sorted_multipliers(mono_r))
     np.testing.assert_allclose(np.sort_complex(np.asarray(mu)), np.sort_complex(mu_r), atol=1e-8)
     fl = floquet(system, full, sol.coeffs, omega, n_steps=steps)
@@ -401,11 +418,63 @@ def test_k0_paths_unchanged(hbs):
     """Without rigid modes the residual is the plain AFT residual and solve_hbm keeps its codes."""
     full, _ = hbs
     system = chain()
-    x = solve_hbm(system, 1.2, full).coeffs
+    x = solve(system, 1.2, full).coeffs
     np.testing.assert_array_equal(full.residual(system, x, 1.2), full._raw_residual(system, x, 1.2))
-    sol = solve_hbm(system, 1.2, full, x)
+    sol = solve(system, 1.2, full, x)
     np.testing.assert_array_equal(sol.coeffs, sol.unknowns)
     with pytest.raises(ValueError, match="coeffs0"):
         solve_hbm(system, 1.2, full, jnp.zeros((3, 3)))
     with pytest.raises(ValueError, match="structure"):
         CondensedHarmonicBalance(R).unknown_shape(hj.Duffing())
+
+
+@pytest.fixture(scope="module")
+def light_rotor():
+    presets = pytest.importorskip("hypoidjax._systems.rotor_presets")
+    return presets.table_5_1_rotor(load="light", bearings="ti")
+
+
+@pytest.mark.slow
+def test_rotor_condensed_equals_full_solution(light_rotor):
+    """The 14-DOF rotor (m = 2 condensed coordinates, one free rotation), in contact and (with
+    4x the transmission error) losing contact: condensed and full solutions agree to 1e-9."""
+    presets = pytest.importorskip("hypoidjax._systems.rotor_presets")
+    loud = presets.table_5_1_rotor(load="light", bearings="ti", te_amplitude=40e-6)
+    full, cond = HarmonicBalance(8), CondensedHarmonicBalance(8)
+    lost = {}
+    for name, rotor, hz in (("light", light_rotor, 60.0), ("light", light_rotor, 300.0), ("loud", loud, 300.0)):
+        w = rotor.hz_to_omega(hz)
+        sc = solve(rotor, w, cond)
+        assert bool(sc.converged)
+        sf = solve(rotor, w, full, sc.coeffs)
+        assert bool(sf.converged)
+        np.testing.assert_allclose(sc.coeffs, sf.coeffs, atol=1e-9 * float(jnp.max(jnp.abs(sf.coeffs))), rtol=0)
+        assert float(jnp.max(jnp.abs(cond.rigid_load(rotor, sc.unknowns, jnp.asarray(w))))) < 1e-10
+        _, z, _, _ = cond.aft.states(sc.unknowns, w)
+        lost[name, hz] = bool(np.min(z[:, 0]) < 1.0)  # drive-flank δ below the half backlash b
+    assert lost == {("light", 60.0): False, ("light", 300.0): False, ("loud", 300.0): True}
+
+
+@pytest.mark.slow
+def test_rotor_condensed_branch_equals_full_branch(light_rotor):
+    """Continuation through the light-load rotor's softening jump: same points, folds and
+    stability with the condensed and the full discretisation."""
+    rotor = light_rotor
+    lo, hi = rotor.hz_to_omega(80.0), rotor.hz_to_omega(110.0)
+    kw = dict(step=0.02, max_step=0.05, max_points=400)
+    bc = hj.continuation(rotor, lo, hi, hb=CondensedHarmonicBalance(8), **kw)
+    bf = hj.continuation(rotor, lo, hi, hb=HarmonicBalance(8), **kw)
+    assert bc.ok and bf.ok
+    fc, ff = bc.turning_points(), bf.turning_points()
+    assert len(fc) == len(ff) >= 2
+    np.testing.assert_allclose(fc, ff, atol=1e-6)
+    dc, df = bc.to_numpy(), bf.to_numpy()
+    # the branches are traced with different unknowns, so compare on the frequency grid of one
+    # branch: every condensed point lies on the full branch (the full residual vanishes there)
+    res = eqx.filter_jit(HarmonicBalance(8).residual)
+    worst = max(float(jnp.max(jnp.abs(res(rotor, c, w)))) for c, w in zip(dc["coeffs"], dc["omega"]))
+    assert worst < 1e-7
+    assert dc["stable"].sum() > 0 and (~dc["stable"]).sum() > 0
+    # stability changes at the folds on both branches, at the same frequencies
+    ch = lambda d: d["omega"][1:][d["stable"][1:] != d["stable"][:-1]]
+    np.testing.assert_allclose(np.sort(ch(dc)), np.sort(ch(df)), atol=2e-3 * (hi - lo))

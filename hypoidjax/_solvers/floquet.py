@@ -31,9 +31,23 @@ from .._system import AbstractSystem
 from .hbm import HarmonicBalance
 
 
+def _force_jacobians(system: AbstractSystem, t, q, v, omega):
+    """``(∂F/∂q, ∂F/∂q')`` at one instant.
+
+    For a system with a linear structure, ``-K + B ∂g/∂z Bᵀ`` and ``-C + B ∂g/∂ż Bᵀ`` (the
+    seam's promise), which needs the Jacobian of the few reduced forces only.
+    """
+    s = system.structure()
+    if s is None:
+        return jax.jacfwd(system.force, argnums=(1, 2))(t, q, v, omega)
+    b = s.basis
+    gz, gzd = jax.jacfwd(system.reduced_force, argnums=(1, 2))(t, b.T @ q, b.T @ v, omega)
+    return -s.K + b @ gz @ b.T, -s.C + b @ gzd @ b.T
+
+
 def _jacobian_matrix(system: AbstractSystem, t, q, v, omega):
     n = system.ndof
-    dfdq, dfdv = jax.jacfwd(system.force, argnums=(1, 2))(t, q, v, omega)
+    dfdq, dfdv = _force_jacobians(system, t, q, v, omega)
     minv = jnp.linalg.inv(system.mass_matrix())
     top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
     bottom = jnp.concatenate([minv @ dfdq, minv @ dfdv], axis=1)

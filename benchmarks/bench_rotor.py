@@ -1,0 +1,103 @@
+"""The 14-DOF geared rotor's branch, measured in one run against three references.
+
+- **condensed**: the light-load Table 5.1 rotor (orbit-averaged bearings, backlash) continued
+  over mesh frequency 20-800 Hz with Floquet stability at every point, by
+  `CondensedHarmonicBalance` (Newton on the 2 mesh coordinates' harmonics); cold (compile
+  and run) and warm (best of the repeats).
+- **(a) pair**: the 1-DOF ch3 baseline pair's branch (Ω 0.2-2.5) with stability at the same R.
+- **(b) full**: the uncondensed 14-DOF harmonic balance (`HarmonicBalance`, all 14 DOFs'
+  harmonics) on the first `--full-points` points of the same branch, against the condensed
+  solver on the same first points (the same step control from the same start gives the same
+  points); the ratio is per point, warm.
+- **(c) NI**: `steady_state` (Dopri8, rtol = atol = 1e-10, `--ni-transient` transient +
+  10 recorded mesh periods) at `--ni-points` frequencies of the branch, warm, scaled to the
+  branch's number of points.
+
+    python benchmarks/bench_rotor.py [--harmonics 8] [--full-points 30] [--ni-points 3]
+"""
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import hypoidjax as hj
+from hypoidjax._solvers.condensed import CondensedHarmonicBalance
+from hypoidjax._solvers.hbm import HarmonicBalance
+from hypoidjax._systems.rotor_presets import table_5_1_rotor
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    jax.block_until_ready(out)
+    return out, time.perf_counter() - t0
+
+
+def best(fn, repeats):
+    return min(timed(fn)[1] for _ in range(repeats))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--harmonics", type=int, default=8)
+    ap.add_argument("--full-points", type=int, default=30)
+    ap.add_argument("--ni-points", type=int, default=3)
+    ap.add_argument("--ni-transient", type=int, default=200)
+    ap.add_argument("--repeats", type=int, default=2)
+    args = ap.parse_args()
+    r = args.harmonics
+    rotor = table_5_1_rotor(load="light", bearings="ti")
+    lo, hi = float(rotor.hz_to_omega(20.0)), float(rotor.hz_to_omega(800.0))
+
+    def branch(hb, max_points=2000):
+        return lambda: hj.continuation(rotor, lo, hi, hb=hb, max_points=max_points)
+
+    cond = CondensedHarmonicBalance(r)
+    b, cold = timed(lambda: branch(cond)())
+    warm = best(lambda: branch(cond)().omega, args.repeats)
+    n = len(b)
+    print(f"rotor condensed R={r}: {n} points, {b.result_message()}, folds (Hz) "
+          f"{[round(float(rotor.omega_to_hz(w)), 1) for w in b.turning_points()]}")
+    print(f"  cold {cold:.2f} s, warm {warm:.3f} s ({1e3 * warm / n:.2f} ms/point)")
+
+    pair = hj.preset("ch3-baseline")
+    run_pair = lambda: hj.continuation(pair, 0.2, 2.5, harmonics=r).omega
+    _, pair_cold = timed(run_pair)
+    pair_warm = best(run_pair, args.repeats)
+    pb = hj.continuation(pair, 0.2, 2.5, harmonics=r)
+    npair = len(pb)
+    print(f"(a) pair R={r}: {npair} points, cold {pair_cold:.2f} s, warm {pair_warm:.3f} s "
+          f"({1e3 * pair_warm / npair:.2f} ms/point)")
+    print(f"    rotor/pair warm: {warm / pair_warm:.1f}x per branch, "
+          f"{(warm / n) / (pair_warm / npair):.1f}x per point; cold {cold / pair_cold:.1f}x")
+
+    k = args.full_points
+    full = HarmonicBalance(r)
+    _, full_cold = timed(lambda: branch(full, k)().omega)
+    full_warm = best(lambda: branch(full, k)().omega, args.repeats)
+    _, cond_k_cold = timed(lambda: branch(cond, k)().omega)
+    cond_warm_k = best(lambda: branch(cond, k)().omega, args.repeats)
+    bf, bk = branch(full, k)(), branch(cond, k)()
+    same = float(np.max(np.abs(np.asarray(bf.omega) - np.asarray(bk.omega))))
+    print(f"(b) full 14-DOF HBM, first {k} points: warm {full_warm:.3f} s vs condensed {cond_warm_k:.3f} s "
+          f"-> condensed {full_warm / cond_warm_k:.1f}x faster (cold {full_cold:.1f} s vs {cond_k_cold:.1f} s; "
+          f"max |ΔΩ| of the points {same:.1e})")
+
+    d = b.to_numpy()
+    pick = np.linspace(0, n - 1, args.ni_points + 2).astype(int)[1:-1]
+    opts = hj.IntegrationOptions(n_transient=args.ni_transient, n_record=10)
+    ni = lambda w: hj.steady_state(rotor, jnp.asarray(w), options=opts).y
+    _, ni_cold = timed(lambda: ni(d["omega"][pick[0]]))
+    per = [timed(lambda: ni(d["omega"][i]))[1] for i in pick]
+    ni_sweep = float(np.mean(per)) * n
+    print(f"(c) NI at {[round(float(rotor.omega_to_hz(d['omega'][i])), 1) for i in pick]} Hz: "
+          f"{np.mean(per):.2f} s/point warm (first {ni_cold:.1f} s) -> {n} points {ni_sweep:.0f} s")
+    print(f"    NI sweep / condensed branch (warm): {ni_sweep / warm:.0f}x")
+    print("targets: condensed <= 3x pair; >= 10x faster than full; >= 1000x faster than NI")
+
+
+if __name__ == "__main__":
+    main()
