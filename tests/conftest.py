@@ -1,4 +1,67 @@
-import jax
+"""Test-suite configuration: float64, a non-interactive matplotlib, the `slow` marker, shared fixtures.
+
+The default run (``python -m pytest``, see ``addopts`` in pyproject.toml) deselects the tests
+marked ``slow``: those that take more than about 20 s on their own (notebooks, quick studies,
+long integrations, large beam models). ``python -m pytest -m slow`` runs them; ``.ci/run``
+runs both. Mark a new expensive test with ``@pytest.mark.slow``; `SLOW` below marks the
+existing ones by node id (measured with ``--durations``).
+"""
+
+import os
+
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
 
 
 jax.config.update("jax_enable_x64", True)
+
+# Property tests: few examples, no per-example deadline (the first example compiles).
+settings.register_profile("hypoidjax", max_examples=8, deadline=None, derandomize=True)
+settings.load_profile("hypoidjax")
+
+#: Node ids (or their prefixes, up to a parametrisation) of tests slower than about 20 s alone.
+SLOW = (
+    "tests/test_propshaft.py::test_craig_bampton_of_shaft_converges",
+    "tests/test_propshaft.py::test_planes_identical_and_timoshenko_lower",
+    "tests/test_propshaft.py::test_study_ch7_propshaft_modes",
+    "tests/test_propshaft.py::test_euler_bernoulli_closed_forms",
+    "tests/test_propshaft.py::test_joint_forces_moments_and_energy",
+    "tests/test_housing.py::test_study_ch6_housing_identification",
+    "tests/test_shaft.py::test_unit_loads_equal_guyan_and_spin_row",
+    "tests/test_shaft.py::test_presets_and_bad_input",
+    "tests/test_shaft.py::test_varies_over_roller_pass_and_periodic",
+    "tests/test_sweeps.py::test_sharded_bifurcation_diagram_on_two_cpu_devices",
+    "tests/test_sweeps.py::test_chunked_sweep_equals_single_scan",
+    "tests/test_sweeps.py::test_gear_pair_hysteresis_up_down",
+    "tests/test_sweeps.py::test_duffing_hysteresis_up_down",
+    "tests/test_validation.py::test_failed_corrector_ends_branch_with_code_and_keeps_points",
+    "tests/test_hbm_vs_ni.py::test_subharmonic_hbm_matches_ni",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    slow = pytest.mark.slow
+    for item in items:
+        nodeid = item.nodeid.split("[", 1)[0]
+        if nodeid in SLOW or item.nodeid in SLOW:
+            item.add_marker(slow)
+
+
+@pytest.fixture(scope="session")
+def baseline_pair():
+    """The Table 3.1 baseline (`hypoidjax.preset("ch3-baseline")`)."""
+    import hypoidjax as hj
+
+    return hj.preset("ch3-baseline")
+
+
+@pytest.fixture(scope="session")
+def baseline_branch_r8(baseline_pair):
+    """Period-1 branch of the baseline, Ω 0.2 → 2.5, R = 8 with stability (compiled once per session)."""
+    import hypoidjax as hj
+
+    return hj.continuation(baseline_pair, 0.2, 2.5, harmonics=8)
