@@ -98,7 +98,9 @@ from ._solvers.continuation import (
     Branch as Branch,
     BranchSegment as BranchSegment,
     continuation as continuation,
+    timed_continuation as timed_continuation,
 )
+from ._cache import cache_status as cache_status, enable_compilation_cache as enable_compilation_cache
 from ._solvers.floquet import (
     FloquetSolution as FloquetSolution,
     floquet as floquet,

@@ -138,34 +138,40 @@ def tangent(jx, jw, t_prev):
 def bordered_newton(system, hb, shape, u_pred, border, tol, max_steps):
     """Newton on ``R(u) = 0, border · (u - u_pred) = 0`` with the structured AFT Jacobian.
 
-    Returns ``(u, iterations, converged, ∂R/∂X, ∂R/∂Ω)`` with the Jacobian at the final `u`
-    (for the tangent); converged means the final residual max-norm is below `tol` and `u` is
-    finite. The loop stops early when the update or the residual is negligible.
+    Returns ``(u, iterations, converged, ∂R/∂X, ∂R/∂Ω)`` with the Jacobian at the returned `u`
+    (for the tangent); converged means the residual max-norm there is below `tol` and `u` is
+    finite. Each pass linearises at the current point and stops when the residual or the last
+    update is negligible (one traced linearisation keeps the compile small).
     """
-
-    def split(u):
-        return u[:-1].reshape(shape), u[-1]
+    n = int(np.prod(shape))
 
     def cond(c):
-        _, k, done = c[:3]
-        return (k < max_steps) & ~done
+        return (c[1] <= max_steps) & ~c[2]
 
     def body(c):
-        u, k, _, lin = c
+        u, k, _, _, small_du = c
+        lin = hb.linearise(system, u[:-1].reshape(shape), u[-1])
         r, jx, jw = lin
+        done = small_du | (jnp.max(jnp.abs(r)) < 0.01 * tol) | (k == max_steps)
         a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), border[None, :]], axis=0)
         g = jnp.concatenate([r, jnp.dot(border, u - u_pred)[None]])
         du = -jnp.linalg.solve(a, g)
-        u_new = u + du
-        lin_new = hb.linearise(system, *split(u_new))
-        small = jnp.max(jnp.abs(du)) < 1e-9 * (1 + jnp.max(jnp.abs(u_new)))
-        return u_new, k + 1, small | (jnp.max(jnp.abs(lin_new[0])) < 0.01 * tol), lin_new
+        u_next = jnp.where(done, u, u + du)
+        small = jnp.max(jnp.abs(du)) < 1e-9 * (1 + jnp.max(jnp.abs(u + du)))
+        # After a negligible update one more pass evaluates the residual and Jacobian there.
+        return u_next, k + 1, done, (lin, u), small
 
-    lin0 = hb.linearise(system, *split(u_pred))
-    u, k, _, (r, jx, jw) = jax.lax.while_loop(cond, body, (u_pred, jnp.asarray(0), jnp.asarray(False), lin0))
+    zeros = (jnp.zeros(n), jnp.zeros((n, n)), jnp.zeros(n))
+    init = (u_pred, jnp.asarray(0), jnp.asarray(False), (zeros, u_pred), jnp.asarray(False))
+    _, k, _, ((r, jx, jw), u), _ = jax.lax.while_loop(cond, body, init)
     rnorm = jnp.max(jnp.abs(r))
     ok = jnp.isfinite(rnorm) & (rnorm < tol) & jnp.all(jnp.isfinite(u))
-    return u, k, ok, jx, jw
+    return u, jnp.maximum(k - 1, 0), ok, jx, jw
+
+
+def n_multipliers(system) -> int:
+    """Number of multipliers `point_multipliers` returns: ``2 (ndof - k)``, k rigid modes."""
+    return 2 * (system.ndof - jax.eval_shape(system.rigid_modes).shape[1])
 
 
 def point_multipliers(system, hb, u, shape, floquet_steps: int):
@@ -272,7 +278,7 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
         slope = jax.jvp(lambda uu: _rms(system, hb, uu, shape, opts.dof), (u,), (t,))[1]
         return u, mu, jnp.concatenate([tests, slope[None]])[kind], ok
 
-    n_mu = jax.eval_shape(lambda u: point_multipliers(system, hb, u, shape, opts.floquet_steps), u_a).shape[0]
+    n_mu = n_multipliers(system)
     ua, mua, ga, oka = evaluate(jnp.zeros(()))
     ub, mub, gb, okb = evaluate(length)
 
@@ -316,6 +322,21 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
     return u, mu, g, ok & bracketed & closed, k
 
 
+def locate_options(
+    hb, tol=1e-8, omega_tol=1e-9, stability=True, floquet_steps=None, dof=0, newton_steps=12, max_iterations=60
+) -> _LocateOptions:
+    """The options of the compiled locator `_locate` (see [`hypoidjax.locate_bifurcation`][])."""
+    return _LocateOptions(
+        floquet_steps=floquet_steps or default_floquet_steps(hb),
+        stability=stability,
+        dof=dof,
+        newton_steps=newton_steps,
+        max_iterations=max_iterations,
+        tol=jnp.asarray(tol, float),
+        omega_tol=jnp.asarray(omega_tol, float),
+    )
+
+
 def locate_bifurcation(
     system,
     hb,
@@ -351,14 +372,6 @@ def locate_bifurcation(
         raise ValueError(f"`locate_bifurcation(kind={kind!r})`: expected one of {KINDS}.")
     if kind in ("period-doubling", "neimark-sacker") and not stability:
         raise ValueError(f"`locate_bifurcation(kind={kind!r})` needs `stability=True` (multipliers).")
-    opts = _LocateOptions(
-        floquet_steps=floquet_steps or default_floquet_steps(hb),
-        stability=stability,
-        dof=dof,
-        newton_steps=newton_steps,
-        max_iterations=max_iterations,
-        tol=jnp.asarray(tol, float),
-        omega_tol=jnp.asarray(omega_tol, float),
-    )
+    opts = locate_options(hb, tol, omega_tol, stability, floquet_steps, dof, newton_steps, max_iterations)
     u_a, u_b = jnp.asarray(u_a, float), jnp.asarray(u_b, float)
     return _locate(system, hb, u_a, u_b, jnp.asarray(KINDS.index(kind)), opts)

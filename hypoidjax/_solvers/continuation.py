@@ -19,6 +19,8 @@ located between neighbouring points by a second, small compiled function
 """
 
 import dataclasses
+import inspect
+import time
 
 import equinox as eqx
 import jax
@@ -31,10 +33,13 @@ from .._results import RESULTS
 from .._system import AbstractSystem
 from .._validation import check_int
 from .bifurcation import (
+    KINDS,
     BifurcationPoint,
+    _locate,
     bordered_newton,
     branch_tests,
-    locate_bifurcation,
+    locate_options,
+    n_multipliers,
     point_multipliers,
     tangent,
 )
@@ -285,7 +290,7 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
     if opts.damped_start:
         x0 = hb.reduce_coeffs(system, solve_hbm(system, omega_start, hb, x0, atol=0.1 * opts.tol).coeffs, omega_start)
     u_start = jnp.concatenate([x0.ravel(), omega_start[None]])
-    n_mu = jax.eval_shape(lambda u: point_multipliers(system, hb, u, shape, opts.floquet_steps), u_start).shape[0]
+    n_mu = n_multipliers(system)
 
     def multipliers(u):
         if not opts.stability:
@@ -491,7 +496,13 @@ def _merge_folds(located: list, domega_ds, merge: float) -> list:
     return [p for p in located if p.kind != "fold" or id(p) in kept]
 
 
-def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_merge: float) -> Branch:
+def _locate_opts(hb, opts: _Options, omega_tol: float):
+    return locate_options(
+        hb, float(opts.tol), omega_tol, opts.stability, opts.floquet_steps, opts.dof, opts.newton_steps
+    )
+
+
+def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_merge: float, locate_fn=None) -> Branch:
     """Locate every bracketed bifurcation and the RMS peak; label the points after them."""
     hb = branch.hb
     n = int(branch.n_points)
@@ -500,17 +511,15 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     unknowns = np.asarray(branch.unknowns)[:n]
     omega = np.asarray(branch.omega)[:n]
     u = np.concatenate([unknowns, omega[:, None]], axis=1)
-    kw = dict(
-        tol=float(opts.tol),
-        omega_tol=omega_tol,
-        stability=opts.stability,
-        floquet_steps=opts.floquet_steps,
-        dof=opts.dof,
-        newton_steps=opts.newton_steps,
-    )
+    lopts = _locate_opts(hb, opts, omega_tol)
+    fn = _locate if locate_fn is None else locate_fn
+
+    def locate(ua, ub, kind):
+        return fn(system, hb, jnp.asarray(ua), jnp.asarray(ub), jnp.asarray(KINDS.index(kind)), lopts)
+
     located = []
     for i, kind in _brackets(branch, opts.stability):
-        out = locate_bifurcation(system, hb, u[i - 1], u[i], kind, **kw)
+        out = locate(u[i - 1], u[i], kind)
         if kind == "neimark-sacker" and not _is_neimark_sacker(out[1]):
             continue
         located.append(_point_record(system, hb, kind, i, *out[:4], opts.dof))
@@ -527,9 +536,7 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     # of the grid maximum and the located maxima on both sides of it.
     for a, b in ((k - 1, k), (k, k + 1)):
         if 0 <= a and b < n:
-            cand = _point_record(
-                system, hb, "peak", b, *locate_bifurcation(system, hb, u[a], u[b], "peak", **kw)[:4], opts.dof
-            )
+            cand = _point_record(system, hb, "peak", b, *locate(u[a], u[b], "peak")[:4], opts.dof)
             if bool(cand.converged) and float(cand.rms) > float(peak.rms):
                 peak = cand
     return eqx.tree_at(
@@ -654,24 +661,58 @@ def continuation(
 
     **Returns:** a [`hypoidjax.Branch`][].
     """
-    args, opts = _prepare(
-        system, omega_min, omega_max, harmonics, samples, subharmonic, hb, formulation, start, start_omega, direction,
-        step, min_step, max_step, max_step_omega, turn_deg, max_rel_change, max_points, newton_steps, tol, stability,
-        floquet_steps, stable_tol, max_turn_deg, dof, damped_start,
-    )  # fmt: skip
-    return _finish(system, _continue(*args, opts), opts, locate, omega_tol, fold_merge, throw)
+    return _run(dict(locals()), None)
 
 
-def _finish(system, branch: Branch, opts: _Options, locate: bool, omega_tol: float, fold_merge: float, throw: bool):
-    if locate:
-        branch = _locate_all(system, branch, opts, omega_tol, fold_merge)
-    if throw:
+def timed_continuation(system: AbstractSystem, omega_min: float, omega_max: float, **kwargs) -> tuple[Branch, dict]:
+    """[`hypoidjax.continuation`][] with its compile and solve times measured separately.
+
+    The compiled loop and the bifurcation locator are lowered and compiled ahead of time,
+    then run once: nothing is solved twice. With the persistent cache
+    ([`hypoidjax.enable_compilation_cache`][]) `compile_s` is the time to read the entries back.
+
+    **Arguments:** as [`hypoidjax.continuation`][].
+
+    **Returns:** ``(branch, {"compile_s": ..., "solve_s": ..., "locate_s": ...})``; `solve_s`
+    includes `locate_s` (locating the bifurcations after the loop).
+    """
+    bound = inspect.signature(continuation).bind(system, omega_min, omega_max, **kwargs)
+    bound.apply_defaults()
+    times: dict = {}
+    return _run(dict(bound.arguments), times), times
+
+
+def _run(p: dict, times: dict | None) -> Branch:
+    """Validate, run the compiled loop, locate; with `times`, compile ahead of time and time it."""
+    system = p["system"]
+    finish = {k: p.pop(k) for k in ("locate", "omega_tol", "fold_merge", "throw")}
+    args, opts = _prepare(**p)
+    locate_fn = None
+    if times is None:
+        branch = _continue(*args, opts)
+    else:
+        t0 = time.perf_counter()
+        loop = _continue.lower(*args, opts).compile()
+        if finish["locate"]:
+            hb = args[1]
+            u = jnp.zeros(args[5].size + 1)
+            lopts = _locate_opts(hb, opts, finish["omega_tol"])
+            locate_fn = _locate.lower(system, hb, u, u, jnp.asarray(0), lopts).compile()
+        t1 = time.perf_counter()
+        branch = jax.block_until_ready(loop(*args, opts))
+        t2 = time.perf_counter()
+    if finish["locate"]:
+        branch = _locate_all(system, branch, opts, finish["omega_tol"], finish["fold_merge"], locate_fn)
+    if times is not None:
+        t3 = time.perf_counter()
+        times.update(compile_s=t1 - t0, solve_s=t3 - t1, locate_s=t3 - t2)
+    if finish["throw"]:
         branch = branch.result.error_if(branch, branch.result != RESULTS.successful)
     return branch
 
 
 def _prepare(
-    system, omega_min, omega_max, harmonics, samples, subharmonic, hb, formulation, start, start_omega, direction,
+    system, omega_min, omega_max, *, harmonics, samples, subharmonic, hb, formulation, start, start_omega, direction,
     step, min_step, max_step, max_step_omega, turn_deg, max_rel_change, max_points, newton_steps, tol, stability,
     floquet_steps, stable_tol, max_turn_deg, dof, damped_start,
 ):  # fmt: skip
