@@ -26,3 +26,29 @@ def test_frf_cli_refuses_bad_input_cleanly(tmp_path, capsys):
     assert "neither a preset" in capsys.readouterr().err
     assert main(["frf", "ch3-baseline", "--out", str(tmp_path), "--samples", "4", "--harmonics", "8"]) == 2
     assert "n_samples" in capsys.readouterr().err
+
+
+def test_frf_solves_once_and_records_the_cache(tmp_path, monkeypatch):
+    import hypoidjax as hj
+
+    calls = []
+    timed = hj.timed_continuation
+
+    def counted(*a, **k):
+        calls.append(a[1:3])
+        return timed(*a, **k)
+
+    def refuse(*a, **k):
+        raise AssertionError("frf must not run a second, untimed continuation")
+
+    monkeypatch.setattr(hj, "timed_continuation", counted)
+    monkeypatch.setattr(hj, "continuation", refuse)
+    out = tmp_path / "o"
+    args = ["frf", "ch3-baseline", "--harmonics", "8", "--omega-min", "0.3", "--omega-max", "0.6", "--quiet"]
+    assert main([*args, "--out", str(out), "--no-cache"]) == 0
+    assert calls == [(0.3, 0.6)]
+    rec = json.loads((out / "run.json").read_text())
+    assert rec["compilation_cache"]["enabled"] is False and "path=False" in rec["compilation_cache"]["message"]
+    assert rec["compile_seconds"] >= 0 and rec["solve_seconds"] > 0
+    for p in rec["bifurcations"]:
+        assert {"kind", "omega", "index"} <= set(p)

@@ -197,6 +197,15 @@ def test_cli_option_errors_name_the_option(tmp_path, capsys, no_compute):
     assert "--rtol" in _one_error_line(capsys)
     assert main(["frf", "no-such-preset", "--out", str(tmp_path)]) == 2
     assert "hypoidjax presets" in _one_error_line(capsys)
+    assert main(["sweep", "ch3-baseline", "--omega-min", "1.0", "--omega-max", "0.5", "--out", str(tmp_path)]) == 2
+    assert "--omega-min / --omega-max" in _one_error_line(capsys)
+    assert (
+        main(
+            ["sweep", "ch3-baseline", "--omega-min", "0.4", "--omega-max", "0.5", "--step", "0", "--out", str(tmp_path)]
+        )
+        == 2
+    )
+    assert "--step" in _one_error_line(capsys)
 
 
 SWEEP = ["sweep", "ch3-baseline", "--direction", "up", "--omega-min", "0.4", "--omega-max", "0.7", "--step", "0.1"]
@@ -259,3 +268,12 @@ def test_frequency_bounds_in_hz_and_their_precedence(tmp_path, capsys, no_comput
     assert main(["frf", "ch3-baseline", "--out", str(tmp_path), "--hz-min", "100"]) == 2
     line = _one_error_line(capsys)
     assert "--hz-min" in line and "physical scales" in line
+
+
+def test_study_refusals_are_one_line(tmp_path, capsys):
+    assert main(["study", "no-such-study", "--out", str(tmp_path)]) == 2
+    line = _one_error_line(capsys)
+    assert "no-such-study" in line and "ch3-validation" in line
+    (tmp_path / "f").write_text("")
+    assert main(["study", "ch3-validation", "--quick", "--out", str(tmp_path / "f")]) == 2
+    assert str(tmp_path / "f") in _one_error_line(capsys)

@@ -13,6 +13,7 @@ import argparse
 import sys
 
 from . import frf, presets, simulate, studies, study, sweep
+from ._common import compilation_cache
 
 
 COMMANDS = (frf, sweep, simulate, study, presets, studies)
@@ -39,6 +40,8 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        compiles = hasattr(args, "no_cache") and not getattr(args, "dump_config", False)
+        args.cache = compilation_cache(args) if compiles else None
         return int(args.func(args) or 0)
     except (ValueError, OSError) as e:  # bad input or an unwritable path: one clear line
         print(f"hypoidjax {args.command}: error: {_one_line(e)}", file=sys.stderr)

@@ -94,9 +94,33 @@ def table_values(args, table: str) -> dict:
     return {k: getattr(args, k) for k in TABLES[table] if hasattr(args, k)}
 
 
-def compilation_cache(args) -> dict | None:
+def compilation_cache(args) -> dict:
     """Turn on the persistent JAX compilation cache unless ``--no-cache``; returns its status
-    for ``run.json`` (``None`` when this build has no cache support)."""
-    if getattr(args, "no_cache", False):
-        return {"enabled": False, "reason": "--no-cache"}
-    return None
+    (what [`hypoidjax.enable_compilation_cache`][] did) for the run record."""
+    from .._cache import enable_compilation_cache
+
+    return enable_compilation_cache(path=False if args.no_cache else None)
+
+
+def cache_record(start: dict | None) -> dict | None:
+    """The cache status at the start of a run with the hits and writes seen since."""
+    if start is None:
+        return None
+    from .._cache import cache_status
+
+    return {**start, "activity": cache_status()}
+
+
+def check_frequency_range(s: dict) -> None:
+    """``0 < omega_min < omega_max``, or a message naming the options and config keys."""
+    if not s["omega_max"] > s["omega_min"] > 0:
+        raise ValueError(
+            f"--omega-min / --omega-max (config [solver] omega_min, omega_max) got {s['omega_min']!r}, "
+            f"{s['omega_max']!r}; expected 0 < omega_min < omega_max"
+        )
+
+
+def require_torsional(config, command: str) -> None:
+    """Refuse, in one line, a geared-rotor system for a command that summarises x̃."""
+    if config.kind != "torsional":
+        raise ValueError(f"{config.source!r}: `hypoidjax {command}` is not yet supported for geared-rotor systems")

@@ -7,7 +7,6 @@ solve seconds, the compilation-cache status, result, located bifurcations and th
 """
 
 import sys
-import time
 
 import numpy as np
 
@@ -17,7 +16,8 @@ from ._common import (
     add_config_argument,
     add_quiet_argument,
     add_table_arguments,
-    compilation_cache,
+    cache_record,
+    check_frequency_range,
     table_values,
 )
 
@@ -59,22 +59,10 @@ def _continuation_kwargs(s: dict) -> dict:
 
 
 def _timed_branch(system, s: dict):
-    """The branch and ``{"compile_s", "solve_s"}``.
-
-    Runs the continuation twice: the first call compiles and solves, the second only solves,
-    so compile and solve time are reported separately.
-    """
+    """The branch and ``{"compile_s", "solve_s", ...}`` from one ahead-of-time compiled run."""
     import hypoidjax as hj
 
-    kw = _continuation_kwargs(s)
-    t0 = time.perf_counter()
-    branch = hj.continuation(system, s["omega_min"], s["omega_max"], **kw)
-    branch.omega.block_until_ready()
-    t1 = time.perf_counter()
-    branch = hj.continuation(system, s["omega_min"], s["omega_max"], **kw)
-    branch.omega.block_until_ready()
-    t2 = time.perf_counter()
-    return branch, {"compile_s": max(0.0, (t1 - t0) - (t2 - t1)), "solve_s": t2 - t1}
+    return hj.timed_continuation(system, s["omega_min"], s["omega_max"], **_continuation_kwargs(s))
 
 
 def _peak(branch, scales) -> dict | None:
@@ -116,11 +104,7 @@ def _frequency_range(system, s: dict, given: dict) -> None:
 def _check_settings(s: dict) -> None:
     import hypoidjax as hj
 
-    if not s["omega_max"] > s["omega_min"] > 0:
-        raise ValueError(
-            f"--omega-min / --omega-max (config [solver] omega_min, omega_max) got {s['omega_min']!r}, "
-            f"{s['omega_max']!r}; expected 0 < omega_min < omega_max"
-        )
+    check_frequency_range(s)
     try:
         hj.HarmonicBalance(s["harmonics"], s["samples"], s["subharmonic"])
     except ValueError as e:
@@ -192,7 +176,8 @@ def run_frf(spec: str, out, *, given: dict | None = None, cache: dict | None = N
         "points": len(branch),
         "compile_seconds": timing["compile_s"],
         "solve_seconds": timing["solve_s"],
-        "compilation_cache": cache,
+        "locate_seconds": timing.get("locate_s"),
+        "compilation_cache": cache_record(cache),
         "result": branch.result_message(),
         "turning_points": branch.turning_points(),
         "bifurcations": bifurcation_records(branch, to_hz),
@@ -223,7 +208,7 @@ def _cmd(args) -> int:
     if args.out is None:
         raise ValueError("--out DIR is required (unless --dump-config)")
     say = None if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
-    rec = run_frf(args.config, args.out, given=given, cache=compilation_cache(args), progress=say)
+    rec = run_frf(args.config, args.out, given=given, cache=args.cache, progress=say)
     print(
         f"frf {args.config}: {rec['points']} points, result {rec['result']}, "
         f"compile {rec['compile_seconds']:.2f} s, solve {rec['solve_seconds']:.3f} s; wrote {args.out}"

@@ -6,7 +6,15 @@ Writes ``DIR/summary.json`` (``period``, ``impact``, ``mean``, ``rms``, ``lyapun
 """
 
 from ..io import prepare_output_dir, write_json
-from ._common import Progress, add_config_argument, add_out_argument, add_quiet_argument
+from ._common import (
+    Progress,
+    add_cache_argument,
+    add_config_argument,
+    add_out_argument,
+    add_quiet_argument,
+    cache_record,
+    require_torsional,
+)
 from ._integration import add_integration_arguments, integration_options, integration_settings
 
 
@@ -16,6 +24,7 @@ def _cmd(args) -> int:
     from ..plotting.analysis import simulate_figures
 
     config = resolve_config(args.config)
+    require_torsional(config, "simulate")
     model = config.system
     if not args.omega > 0:
         raise ValueError(f"--omega got {args.omega!r}; expected a number > 0 (dimensionless mesh frequency Ω)")
@@ -46,6 +55,7 @@ def _cmd(args) -> int:
         "integration": kw,
         "lyapunov_periods": args.lyapunov_periods,
         "config": config.record(),
+        "compilation_cache": cache_record(args.cache),
     }
     write_json(out / "summary.json", summary)
     freq, amp = spectrum(ss.y[:, 0], spp, args.omega)
@@ -63,5 +73,6 @@ def add_parser(sub) -> None:
     p.add_argument("--omega", type=float, required=True, help="dimensionless mesh frequency Ω (required, > 0)")
     p.add_argument("--lyapunov-periods", type=int, default=200, help="excitation periods averaged for λ₁ (default 200)")
     add_integration_arguments(p)
+    add_cache_argument(p)
     add_quiet_argument(p)
     p.set_defaults(func=_cmd)

@@ -1,7 +1,7 @@
 """``hypoidjax study NAME --out DIR [--quick]``: run one dissertation study of [`hypoidjax.studies`][]."""
 
 from ..io import prepare_output_dir, write_json
-from ._common import add_out_argument
+from ._common import add_cache_argument, add_out_argument
 
 
 def _cmd(args) -> int:
@@ -26,4 +26,5 @@ def add_parser(sub) -> None:
     p.add_argument("name", metavar="NAME", help="study name, e.g. ch3-validation (see `hypoidjax studies`)")
     add_out_argument(p)
     p.add_argument("--quick", action="store_true", help="coarse, fast version (seconds to minutes; default: full run)")
+    add_cache_argument(p)
     p.set_defaults(func=_cmd)

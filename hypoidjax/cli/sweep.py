@@ -19,10 +19,13 @@ import numpy as np
 from ..io import prepare_output_dir, read_csv, to_jsonable, write_csv, write_json
 from ._common import (
     Progress,
+    add_cache_argument,
     add_config_argument,
     add_out_argument,
     add_quiet_argument,
     add_table_arguments,
+    check_frequency_range,
+    require_torsional,
     table_values,
 )
 from ._integration import add_integration_arguments, integration_options, integration_settings
@@ -68,7 +71,7 @@ def _save(out, inputs, state) -> None:
 
 
 def _plotted(state):
-    """The fields [`hypoidjax.plotting.analysis.plot_sweep`][] reads, from the saved rows."""
+    """The fields `hypoidjax.plotting.analysis.plot_sweep` reads, from the saved rows."""
     rows = state["rows"]
     ok = np.array([str(r["ok"]) in ("1", "True") for r in rows], bool)
     return SimpleNamespace(
@@ -85,7 +88,9 @@ def _cmd(args) -> int:
     from ..plotting.analysis import sweep_figure
 
     config = resolve_config(args.config)
+    require_torsional(config, "sweep")
     s = config.settings("solver", table_values(args, "solver"))
+    check_frequency_range(s)
     integration = integration_settings(args, config)
     options = integration_options(integration)
     if not args.step > 0:
@@ -144,5 +149,6 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--resume", action="store_true", help="continue the sweep saved in --out, skipping finished points")
     add_integration_arguments(p)
+    add_cache_argument(p)
     add_quiet_argument(p)
     p.set_defaults(func=_cmd)

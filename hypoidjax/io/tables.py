@@ -57,7 +57,7 @@ def frequency_to_hz(system):
 
 
 def hz_to_frequency(system):
-    """The inverse of [`frequency_to_hz`][hypoidjax.io.tables.frequency_to_hz] (or ``None``)."""
+    """The inverse of `frequency_to_hz` (or ``None``)."""
     if hasattr(system, "hz_to_omega"):
         return lambda f: float(system.hz_to_omega(f))
     scales = getattr(system, "scales", None)

@@ -120,7 +120,7 @@ def plot_bifurcation(result, ax=None, label: str = "x̃ at phase 0 (Poincaré po
 
 
 def sweep_figure(result, path, direction: str | None = None, title: str = ""):
-    """Write the [`plot_sweep`][hypoidjax.plotting.analysis.plot_sweep] figure of a sweep to `path`."""
+    """Write the `plot_sweep` figure of a sweep to `path`."""
     fig, axes = new_figure(1, 1, (7, 4))
     plot_sweep(result, ax=axes[0, 0], direction=direction)
     if title:

@@ -153,7 +153,7 @@ def plot_series(ax, branch, x, y, label: str | None = None, color=None, seen: se
 
 def observable_frf_figure(branch, rows, path, title: str = ""):
     """Write the dynamic mesh force [N] and the bearings' dynamic radial reactions [N] against the
-    mesh frequency [Hz] of a branch table (rows of [`hypoidjax.io.tables.branch_table`][])."""
+    mesh frequency [Hz] of a branch table (rows of `hypoidjax.io.tables.branch_table`)."""
     fig, axes = new_figure(2, 1, (7, 3.6), sharex=True)
     a1, a2 = axes[0, 0], axes[1, 0]
     hz = np.array([r["mesh_frequency_hz"] for r in rows])
