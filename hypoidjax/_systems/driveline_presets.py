@@ -44,6 +44,8 @@ translations in ``ℓ``, rotations in ``ℓ/(0.1 m)``, modal coordinates in ``�
 
 import functools
 
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -270,10 +272,6 @@ def attach_propshaft(
     )
 
 
-# ---------------------------------------------------------------------------------------------
-# The text's housings and propeller shaft.
-
-
 def _selection(cols) -> np.ndarray:
     """Seat map of the Table 6.2 coupling: body non-spin DOF j ↔ housing coordinate cols[j]."""
     p = np.zeros((6, 10))
@@ -356,10 +354,6 @@ def _craig_bampton(n_modes: int, zeta: float, elements_per_section: int):
     return shaft.craig_bampton(n_modes, zeta=zeta, far_end="pinned")
 
 
-# ---------------------------------------------------------------------------------------------
-# Presets.
-
-
 def ch6_rotor_with_housing(kind: str = "full", n_modes: int = 10, **rotor) -> Assembly:
     """Table 6.1 rotor with the Table 6.2 housing (``"full"``, ``"partial"``) or the identified one."""
     asm = table_6_1_rotor(**rotor)
@@ -426,3 +420,45 @@ DRIVELINE_PRESETS = {
         lambda: ch7_rotor_with_propshaft(0.15),
     ),
 }
+
+
+def hbm_points(system: Assembly, hz, n_harmonics: int, subharmonic: int = 1):
+    """Harmonic balance (condensed) at each mesh frequency of `hz` [Hz], one compiled batch.
+
+    Each point starts from the linear solution (`hb.initial_coeffs`): suited to drivelines whose
+    contact stays closed (no folds to follow). Returns ``(omega, coeffs, converged)``:
+    internal Ω ``(P,)``, full coefficients ``(P, 2R+1, ndof)`` and the convergence mask.
+    """
+    from .._solvers.condensed import CondensedHarmonicBalance
+    from .._solvers.hbm import solve_hbm
+
+    hb = CondensedHarmonicBalance(n_harmonics, subharmonic=subharmonic)
+    omega = system.hz_to_omega(jnp.asarray(hz, float))
+
+    @eqx.filter_jit
+    def run(system, omega):
+        def one(w):
+            sol = solve_hbm(system, w, hb)
+            return sol.coeffs, sol.converged
+
+        return jax.vmap(one)(omega)
+
+    coeffs, ok = run(system, omega)
+    return omega, coeffs, ok
+
+
+def mesh_force_samples(system: Assembly, coeffs, omega, n_harmonics: int, subharmonic: int = 1, n_samples=None):
+    """Mesh force F_m [N] at `n_samples` instants of the response period, ``(P, n)`` for ``(P, 2R+1, ndof)``."""
+    from .._solvers.hbm import HarmonicBalance
+
+    hb = HarmonicBalance(n_harmonics, n_samples, subharmonic)
+
+    @eqx.filter_jit
+    def run(system, coeffs, omega):
+        def one(c, w):
+            t, q, v, _ = hb.states(c, w)
+            return jax.vmap(lambda ti, qi, vi: system.observables(ti, qi, vi, w)["mesh_force"])(t, q, v)
+
+        return jax.vmap(one)(coeffs, omega)
+
+    return run(system, coeffs, omega)

@@ -26,6 +26,7 @@ from . import (
     ch4_te,
     ch5_bearing_stiffness,
     ch5_support_stiffness,
+    ch6_housing_coupling,
     ch6_housing_identification,
     ch7_propshaft_modes,
 )
@@ -47,6 +48,7 @@ STUDIES: tuple[ModuleType, ...] = (
     ch5_bearing_stiffness,
     ch5_support_stiffness,
     ch6_housing_identification,
+    ch6_housing_coupling,
     ch7_propshaft_modes,
 )
 
