@@ -277,3 +277,18 @@ def test_study_refusals_are_one_line(tmp_path, capsys):
     (tmp_path / "f").write_text("")
     assert main(["study", "ch3-validation", "--quick", "--out", str(tmp_path / "f")]) == 2
     assert str(tmp_path / "f") in _one_error_line(capsys)
+
+
+def test_bad_out_fails_before_the_inputs_are_loaded(tmp_path, capsys, monkeypatch):
+    import hypoidjax.io.config as config_module
+
+    def refuse(*a, **k):
+        raise AssertionError("loaded the config before checking --out")
+
+    monkeypatch.setattr(config_module, "resolve_config", refuse)
+    (tmp_path / "f").write_text("")
+    assert main(["frf", "ch3-baseline", "--out", str(tmp_path / "f" / "deeper")]) == 2
+    assert "is a file" in _one_error_line(capsys)
+    assert (tmp_path / "f").is_file()
+    assert main(["sweep", "ch3-baseline", "--out", str(tmp_path / "f")]) == 2
+    assert "existing file" in _one_error_line(capsys)

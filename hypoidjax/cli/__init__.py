@@ -12,6 +12,7 @@ stderr naming the option, config key or path).
 import argparse
 import sys
 
+from ..io import check_output_dir
 from . import frf, presets, simulate, studies, study, sweep
 from ._common import compilation_cache
 
@@ -40,6 +41,8 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if getattr(args, "out", None) is not None:  # a bad --out fails before the inputs are loaded
+            check_output_dir(args.out)
         compiles = hasattr(args, "no_cache") and not getattr(args, "dump_config", False)
         args.cache = compilation_cache(args) if compiles else None
         return int(args.func(args) or 0)

@@ -22,6 +22,7 @@ import numpy as np
 __all__ = [
     "OutputError",
     "atomic_write",
+    "check_output_dir",
     "prepare_output_dir",
     "read_csv",
     "to_jsonable",
@@ -37,6 +38,30 @@ class OutputError(OSError):
 
 def _describe(e: OSError) -> str:
     return e.strerror or e.__class__.__name__
+
+
+def check_output_dir(path) -> pathlib.Path:
+    """Check, without creating anything, that the output folder `path` could be created and written.
+
+    For the first check of a command, before its inputs are even loaded: `path` must be a
+    folder or not exist, and its nearest existing ancestor a writable folder.
+    [`hypoidjax.io.prepare_output_dir`][] then creates it and test-writes a file.
+
+    **Raises:** [`hypoidjax.io.OutputError`][] naming the path.
+    """
+    p = pathlib.Path(path).expanduser()
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"output folder '{p}' is an existing file, not a folder")
+    ancestor = p
+    while not ancestor.exists():
+        if ancestor.parent == ancestor:
+            break
+        ancestor = ancestor.parent
+    if ancestor.exists() and not ancestor.is_dir():
+        raise OutputError(f"cannot create output folder '{p}': '{ancestor}' is a file")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise OutputError(f"cannot write to output folder '{p}': '{ancestor}' is not writable")
+    return p
 
 
 def prepare_output_dir(path) -> pathlib.Path:
