@@ -53,9 +53,6 @@ FORMULATIONS = ("auto", "full", "condensed")
 BIFURCATION_LABELS = ("", "fold", "period-doubling", "neimark-sacker")
 NO_BIFURCATION, FOLD, PERIOD_DOUBLING, NEIMARK_SACKER = range(4)
 _STABILITY_KINDS = ("fold", "period-doubling", "neimark-sacker")
-#: A stability change of the grid snaps to a located point at most this many points away (at a
-#: fold the multiplier reaches +1 a little off the harmonic-balance turning point).
-_SNAP = 3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -188,8 +185,9 @@ class Branch(eqx.Module):
         """Pieces of one stability, split at the located stability changes.
 
         Where the stability changes between two points, the pieces end exactly at the nearest
-        located fold / period-doubling / Neimark-Sacker point (at most three points away: at a
-        fold the multiplier reaches +1 slightly off the turning point), which both pieces share;
+        located fold / period-doubling / Neimark-Sacker point between the neighbouring changes
+        (the Floquet multiplier of a truncated solution reaches +1 a little off the
+        harmonic-balance turning point), which both pieces share;
         where no located point explains a change (a multiplier touching the unit circle within
         `stable_tol`), the pieces share the first point of the new stability.
         """
@@ -199,11 +197,14 @@ class Branch(eqx.Module):
             return []
         keys = ("omega", "mean", "rms", "xmax", "xmin")
         at = {p.index: p for p in self.located if p.kind in _STABILITY_KINDS}
+        changes = [c for c in range(1, n) if d["stable"][c] != d["stable"][c - 1]]
         cuts: dict[int, BifurcationPoint | None] = {}
-        for c in range(1, n):
-            if d["stable"][c] != d["stable"][c - 1]:
-                near = [i for i in sorted(at, key=lambda i: abs(i - c)) if abs(i - c) <= _SNAP and i not in cuts]
-                cuts[near[0] if near else c] = at[near[0]] if near else None
+        for j, c in enumerate(changes):
+            # The nearest located point between the neighbouring changes explains this one.
+            lo = max(changes[j - 1] if j else 1, max(cuts, default=0) + 1)
+            hi = changes[j + 1] if j + 1 < len(changes) else n - 1
+            near = sorted((i for i in at if lo <= i <= hi and i not in cuts), key=lambda i: abs(i - c))
+            cuts[near[0] if near else c] = at[near[0]] if near else None
         pieces, start, start_pt = [], 0, None
         for c in sorted(cuts) + [n]:
             stop_pt = cuts.get(c)
@@ -313,10 +314,11 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
     def body(st):
         i, u, tau, h = st["i"], st["u"], st["tau"], st["h"]
         first = i == 0
-        # Predictor, at most `max_step_omega` in Ω; a step leaving the range becomes the final
+        # Predictor, 0.95 `max_step_omega` in Ω at most (a corrected step beyond `max_step_omega`
+        # is retried smaller); a step leaving the range becomes the final
         # step onto the bound, solved with the border e_Ω.
         tw = tau[-1]
-        h_use = jnp.minimum(h, opts.max_step_omega / jnp.maximum(jnp.abs(tw), 1e-300))
+        h_use = jnp.minimum(h, 0.95 * opts.max_step_omega / jnp.maximum(jnp.abs(tw), 1e-300))
         w_pred = u[-1] + h_use * tw
         final = ~first & (st["force_final"] | (w_pred > omega_max) | (w_pred < omega_min))
         bound = jnp.where(tw > 0, omega_max, omega_min)
@@ -330,7 +332,8 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
         dx = jnp.linalg.norm(u_new[:-1] - u[:-1])
         rel_change = dx / jnp.maximum(jnp.maximum(jnp.linalg.norm(u[:-1]), jnp.linalg.norm(u_new[:-1])), 1e-12)
         tiny = h_use <= 2 * opts.min_step
-        resolved = (cos_turn > opts.cos_max_turn) & ((rel_change <= 3 * opts.max_rel_change) | tiny)
+        small_omega = jnp.abs(u_new[-1] - u[-1]) <= opts.max_step_omega
+        resolved = (cos_turn > opts.cos_max_turn) & (((rel_change <= 3 * opts.max_rel_change) & small_omega) | tiny)
         ok = converged & (first | resolved)
         w_new = u_new[-1]
         outside = ~first & ~final & ((w_new > omega_max) | (w_new < omega_min))

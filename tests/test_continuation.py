@@ -1,0 +1,117 @@
+"""Continuation: bounds, step control, discretisation hooks, ahead-of-time timing, the cache."""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import hypoidjax as hj
+
+
+KW = dict(harmonics=1, samples=16, max_points=800)
+
+
+@pytest.fixture(scope="module")
+def duffing():
+    return hj.Duffing()
+
+
+@pytest.fixture(scope="module")
+def up(duffing):
+    return hj.continuation(duffing, 0.5, 2.0, max_step_omega=0.01, **KW)
+
+
+def test_branch_ends_exactly_at_the_bounds(duffing, up):
+    d = up.to_numpy()
+    assert up.ok and d["omega"][0] == 0.5 and d["omega"][-1] == 2.0
+    down = hj.continuation(duffing, 0.5, 2.0, direction=-1, max_step_omega=0.01, **KW)
+    e = down.to_numpy()
+    assert down.ok and e["omega"][0] == 2.0 and e["omega"][-1] == 0.5
+    # Both directions find the same folds (located, so to far better than the grid spacing).
+    assert np.allclose(sorted(up.turning_points()), sorted(down.turning_points()), atol=1e-8)
+    # The last point solves the harmonic balance at the bound.
+    assert float(jnp.max(jnp.abs(up.hb.residual(duffing, up.coeffs[len(up) - 1], 2.0)))) < 1e-8
+
+
+def test_steps_are_bounded_in_omega_and_in_the_solution(up):
+    d = up.to_numpy()
+    assert np.max(np.abs(np.diff(d["omega"]))) <= 0.01 * (1 + 1e-9)
+    c = d["coeffs"].reshape(len(d["omega"]), -1)
+    change = np.linalg.norm(np.diff(c, axis=0), axis=1) / np.maximum(
+        np.linalg.norm(c[:-1], axis=1), np.linalg.norm(c[1:], axis=1)
+    )
+    assert np.max(change) <= 3 * 0.05 + 1e-12
+
+
+def test_a_smaller_max_step_omega_gives_more_points(duffing, up):
+    coarse = hj.continuation(duffing, 0.5, 2.0, max_step_omega=0.05, **KW)
+    assert len(coarse) < len(up)
+    assert np.max(np.abs(np.diff(coarse.to_numpy()["omega"]))) <= 0.05 * (1 + 1e-9)
+
+
+def test_segments_end_at_the_located_folds(up):
+    segs = up.segments()
+    assert [s.stable for s in segs] == [True, False, True]
+    assert segs[1].kind == "fold"  # the saddle between the folds
+    folds = sorted(float(p.omega) for p in up.bifurcations("fold"))
+    assert sorted([segs[0].omega[-1], segs[1].omega[-1]]) == folds
+    assert segs[0].stop is segs[1].start and segs[1].stop is segs[2].start
+    assert up.stable_ranges()[0][0] == 0.5 and up.stable_ranges()[-1][1] == 2.0
+    lo, hi = up.unstable_ranges("fold")[0]
+    assert [lo, hi] == folds
+    assert up.unstable_ranges("period-doubling") == []
+
+
+def test_hb_object_and_keywords_give_the_same_branch(duffing, up):
+    b = hj.continuation(duffing, 0.5, 2.0, hb=hj.HarmonicBalance(1, 16), max_step_omega=0.01, max_points=800)
+    assert len(b) == len(up)
+    assert np.array_equal(np.asarray(b.omega), np.asarray(up.omega))
+    assert b.coeffs.shape == (800, 3, 1) and b.unknowns.shape == (800, 3)
+
+
+def test_start_takes_full_coefficients_and_refuses_other_shapes(duffing):
+    b = hj.continuation(duffing, 0.5, 0.6, start=np.zeros((3, 1)), formulation="full", **KW)
+    assert b.ok
+    with pytest.raises(ValueError, match="start"):
+        hj.continuation(duffing, 0.5, 0.6, start=np.zeros((5, 1)), **KW)
+    with pytest.raises(ValueError, match="formulation='bogus'"):
+        hj.continuation(duffing, 0.5, 0.6, formulation="bogus", **KW)
+    with pytest.raises(ValueError, match="max_step_omega"):
+        hj.continuation(duffing, 0.5, 0.6, max_step_omega=0.0, **KW)
+
+
+def test_timed_continuation_solves_once_and_matches(duffing, up):
+    b, times = hj.timed_continuation(duffing, 0.5, 2.0, max_step_omega=0.01, **KW)
+    assert set(times) == {"compile_s", "solve_s", "locate_s"}
+    assert all(v >= 0 for v in times.values()) and times["solve_s"] >= times["locate_s"]
+    assert np.array_equal(np.asarray(b.omega), np.asarray(up.omega))
+    assert [float(p.omega) for p in b.bifurcations()] == [float(p.omega) for p in up.bifurcations()]
+
+
+_PROBE = """
+import json, hypoidjax as hj
+print(json.dumps(hj.enable_compilation_cache()))
+"""
+
+
+def _probe(env):
+    out = subprocess.run(
+        [sys.executable, "-c", _PROBE], env={**os.environ, **env}, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_compilation_cache_is_written_then_reused_or_says_why_not(tmp_path):
+    env = {"HYPOIDJAX_CACHE_DIR": str(tmp_path), "HYPOIDJAX_NO_CACHE": ""}
+    first = _probe(env)
+    assert first["enabled"] and first["path"] == str(tmp_path) and first["entries"] == 0
+    second = _probe(env)
+    assert second["entries"] > 0
+    assert second["reused"] is True or "rejects" in second["message"]
+    off = _probe({**env, "HYPOIDJAX_NO_CACHE": "1"})
+    assert off["enabled"] is False and "HYPOIDJAX_NO_CACHE" in off["message"]
