@@ -379,7 +379,17 @@ def _torsional(cfg: dict) -> tuple[TorsionalGearPair, dict]:
     if base["Tg"] is None:
         given = "Tp" if "Tp" in fields else "eta"
         derived["model.Tg"] = f"eta * Tp = {float(model.Tg):.6g} (Tg not given, {given} given)"
+    elif "Tg" not in fields:
+        derived.update(_preset_rule(name, model))
     return model, derived
+
+
+def _preset_rule(name: str, model) -> dict:
+    """The preset's own gear torque rule, when it follows T̃g = η T̃p."""
+    tg, rule = float(model.Tg), float(model.eta) * float(model.Tp)
+    if math.isclose(tg, rule, rel_tol=1e-9, abs_tol=1e-15):
+        return {"model.Tg": f"eta * Tp = {tg:.6g} (from preset {name!r}, which gives no Tg)"}
+    return {}
 
 
 def _geared_rotor(cfg: dict):
@@ -443,8 +453,9 @@ def resolve_config(spec: str) -> Config:
     """A preset name or a path to a TOML config → the resolved [`Config`][hypoidjax.io.config.Config]."""
     if spec in PRESETS:
         system = preset(spec)
-        kind = "torsional" if isinstance(system, TorsionalGearPair) else "geared-rotor"
-        return Config(spec, kind, system, {}, {}, {}, {})
+        if not isinstance(system, TorsionalGearPair):
+            return Config(spec, "geared-rotor", system, {}, {}, {}, {})
+        return Config(spec, "torsional", system, {}, {}, _preset_rule(spec, system), {})
     path = pathlib.Path(spec)
     if path.suffix != ".toml" or not path.is_file():
         raise ValueError(
