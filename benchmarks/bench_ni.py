@@ -89,8 +89,9 @@ def accuracy(pair, fast, n_ref=20, omega=0.95):
 def lsoda_point(pair, omega, tol, n_transient, n_record, spp, y0):
     f = numpy_rhs(pair, omega)
     T = 2 * np.pi / omega
-    t_eval = n_transient * T + np.arange(n_record * spp + 1) * T / spp
-    sol = solve_ivp(f, (0, (n_transient + n_record) * T), y0, method="LSODA", rtol=tol, atol=tol, t_eval=t_eval)
+    t_end = (n_transient + n_record) * T
+    t_eval = np.minimum(n_transient * T + np.arange(n_record * spp + 1) * T / spp, t_end)
+    sol = solve_ivp(f, (0, t_end), y0, method="LSODA", rtol=tol, atol=tol, t_eval=t_eval)
     assert sol.success, sol.message
     return sol
 
@@ -140,9 +141,11 @@ def main():
 
     # ours, sequential sweep (one Ω after the other, each from the previous end state)
     grid = np.linspace(0.2, 2.5, args.sequential)
-    dw, dc, _ = _timed(lambda: hj.sequential_sweep(pair, grid[:2], options=fast).rms)
+    # chunks of 2 points: the warm-up call compiles the same scan the timed call runs
+    sweep = lambda g: hj.sequential_sweep(pair, g, options=fast, chunk_size=2).rms
+    dw, dc, _ = _timed(lambda: sweep(grid[:2]))
     print(f"ours sequential: compile {dw:.1f} s")
-    w_seq, c_seq, _ = _timed(lambda: hj.sequential_sweep(pair, grid, options=fast).rms)
+    w_seq, c_seq, _ = _timed(lambda: sweep(grid))
     w_seq, c_seq = w_seq / len(grid), c_seq / len(grid)
     print(f"ours sequential: {w_seq * 1e3:.1f} ms wall, {c_seq * 1e3:.1f} ms cpu per point ({len(grid)} points)")
 
