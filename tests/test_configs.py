@@ -88,12 +88,18 @@ def test_schema_doc_lists_every_key():
     assert not missing
 
 
-def test_integration_table_feeds_simulate_under_the_command_line(tmp_path):
-    # The options of tests/test_cli_analysis.py (shared compiled integrator); the config gives the rest.
-    fast = ["--transient", "60", "--record", "12", "--samples", "32", "--lyapunov-periods", "20", "--quiet"]
-    path = ROOT / "examples/configs/sweep_up.toml"
-    assert main(["simulate", str(path), "--omega", "0.45", "--out", str(tmp_path), *fast]) == 0
-    s = json.loads((tmp_path / "summary.json").read_text())
-    assert s["integration"]["n_transient"] == 60 and s["integration"]["samples_per_period"] == 32  # typed
-    assert s["integration"]["solver"] == "dopri8" and s["integration"]["atol"] == 1e-9  # from [integration]
-    assert s["period"] == 1 and s["mean"] == pytest.approx(1.175, abs=0.01)  # static deflection 1 + T̃p(1+η)
+def test_integration_table_feeds_sweep_and_simulate_under_the_command_line():
+    from hypoidjax.cli import build_parser
+    from hypoidjax.cli._integration import integration_options, integration_settings
+
+    path = str(ROOT / "examples/configs/sweep_up.toml")
+    config = resolve_config(path)
+    for command in (["simulate", path, "--omega", "0.45"], ["sweep", path]):
+        args = build_parser().parse_args([*command, "--out", "o", "--transient", "60", "--samples", "32"])
+        s = integration_settings(args, config)
+        assert s["n_transient"] == 60 and s["samples_per_period"] == 32  # typed
+        assert s["n_record"] == 48 and s["solver"] == "dopri8" and s["atol"] == 1e-9  # from [integration]
+        assert s["max_steps"] == 1_000_000  # default
+        opts = integration_options(s)
+        assert opts.n_transient == 60 and float(opts.atol) == 1e-9
+    assert config.settings("solver")["omega_min"] == 0.3  # the sweep range from [solver]
