@@ -104,8 +104,10 @@ def _cmd(args) -> int:
     state = _load_state(out, inputs) if args.resume else {"done": 0, "rows": [], "poincare": [], "y": None}
     total, chunk = len(grid), min(args.chunk, len(grid))
     progress = Progress(f"sweep {args.direction}", quiet=args.quiet)
-    if state["done"] and not args.quiet:
+    if not args.quiet and state["done"]:
         progress.stream.write(f"sweep: resuming after {state['done']}/{total} finished points\n")
+    elif not args.quiet and not args.resume and (out / STATE_FILE).is_file():
+        progress.stream.write(f"sweep: replacing the sweep saved in '{out}' (--resume would continue it)\n")
     while state["done"] < total:
         part = grid[state["done"] : state["done"] + chunk]
         n = len(part)
