@@ -191,6 +191,25 @@ def optimise_design(
     return DesignResult(best[2], best[1], best[0], initial, history, n_eval, message)
 
 
+def differentiable_objective(fn: Callable) -> Callable:
+    """An objective for [`hypoidjax.optimise_design`][] from a pure JAX function.
+
+    `fn`: ``(system, start) -> (value, (ok, next_start))``, built from the differentiable solves
+    (e.g. [`hypoidjax.solve_periodic`][]); compiled once, its gradient by reverse mode.
+    """
+
+    @eqx.filter_jit
+    def value_grad(system, start):
+        return eqx.filter_value_and_grad(fn, has_aux=True)(system, start)
+
+    def objective(system: AbstractSystem, start=None) -> Evaluation:
+        (value, (ok, nxt)), grads = value_grad(system, start)
+        ok = bool(ok) and bool(jnp.isfinite(value))
+        return Evaluation(float(value), grads, ok, nxt if ok else start, {})
+
+    return objective
+
+
 def grid_search(
     objective: Callable,
     system: AbstractSystem,

@@ -36,7 +36,7 @@ from jaxtyping import Array, Float, Int
 from .._fourier import basis, derivative_matrix
 from .._results import RESULTS
 from .._system import AbstractSystem
-from .._solvers.continuation import BIFURCATION_LABELS
+from .._solvers.continuation import BIFURCATION_LABELS, continuation
 from .._solvers.floquet import default_floquet_steps, monodromy
 from .._solvers.hbm import solve_hbm
 
@@ -136,7 +136,41 @@ def response(
     return {"max": hi, "min": lo, "ptp": hi - lo, "amplitude": jnp.maximum(hi - mean, mean - lo)}[measure]
 
 
-def implicit_unknowns(fun: Callable, u, args, jac=None):
+def _forward_jacobian_fn(fun, u, args):
+    """``fun(u, args)`` whose JVP in `args` is a product with its forward-mode Jacobian.
+
+    The product is linear in the tangent, so reverse mode transposes it: the function is then
+    reverse-differentiable even if `fun` contains loops that only forward mode can
+    differentiate (dynamic-length loops, as in the scaled matrix exponentials of the monodromy).
+    Costs one JVP per scalar of `args` in either mode. `fun` is closure-converted, so it may
+    close over traced values.
+    """
+    diff, static = eqx.partition(args, eqx.is_inexact_array)
+    closed = eqx.filter_closure_convert(lambda d, v: fun(v, eqx.combine(d, static)).ravel(), diff, u)
+
+    @eqx.filter_custom_jvp
+    def f(d, v, cl):
+        return cl(d, v)
+
+    @f.def_jvp
+    def f_jvp(primals, tangents):
+        d, v, cl = primals
+        td = tangents[0]
+        jac = jax.jacfwd(lambda dd: cl(dd, v))(d)
+        out = cl(d, v)
+        td = jtu.tree_map(
+            lambda t, x: None if x is None else (jnp.zeros_like(x) if t is None else t),
+            td,
+            d,
+            is_leaf=lambda a: a is None,
+        )
+        terms = [jnp.tensordot(j, t, axes=t.ndim) for j, t in zip(jtu.tree_leaves(jac), jtu.tree_leaves(td))]
+        return out, sum(terms, jnp.zeros_like(out))
+
+    return f(diff, u, closed)
+
+
+def implicit_unknowns(fun: Callable, u, args, jac=None, *, forward_args: bool = False):
     """Attach implicit-function-theorem derivatives to a root `u` of ``fun(u, args) = 0``.
 
     **Arguments:**
@@ -145,6 +179,8 @@ def implicit_unknowns(fun: Callable, u, args, jac=None):
     - `u`: a converged root (its own derivatives are discarded).
     - `args`: any pytree; derivatives flow to its array leaves.
     - `jac`: ``∂fun/∂u`` at the root if known (default: `jax.jacfwd`).
+    - `forward_args`: form ``∂fun/∂args`` by forward mode in both modes (for `fun` that reverse
+      mode cannot differentiate; see `_forward_jacobian_fn`).
 
     **Returns:** `u` (same value) whose derivative with respect to `args` is
     ``-(∂fun/∂u)⁻¹ ∂fun/∂args`` in forward and reverse mode.
@@ -154,7 +190,11 @@ def implicit_unknowns(fun: Callable, u, args, jac=None):
     if jac is None:
         jac = jax.jacfwd(lambda v: fun(v, args_c).ravel())(us.ravel())
     factors = jax.lax.stop_gradient(lu_factor(jac))
-    delta = -lu_solve(factors, fun(us, args).ravel()).reshape(us.shape)
+    if forward_args:
+        g = _forward_jacobian_fn(fun, us, args)
+    else:
+        g = fun(us, args).ravel()
+    delta = -lu_solve(factors, g).reshape(us.shape)
     return us + (delta - jax.lax.stop_gradient(delta))
 
 
@@ -343,9 +383,9 @@ def _borders(a):
     return uu[:, -1], vt[-1]
 
 
-def _attach_point(kind, fun, u0, args, tol, max_steps, value_fn):
+def _attach_point(kind, fun, u0, args, tol, max_steps, value_fn, forward_args=False):
     u, ok, rnorm, k = _newton(lambda v: fun(v, nondifferentiable(args)), jax.lax.stop_gradient(u0), tol, max_steps)
-    u = implicit_unknowns(fun, u, args)
+    u = implicit_unknowns(fun, u, args, forward_args=forward_args)
     result = RESULTS.where(ok, RESULTS.successful, RESULTS.nonlinear_divergence)
     return PeriodicPoint(kind, u[:-1], u[-1], value_fn(u), rnorm, k, result)
 
@@ -405,14 +445,18 @@ def bifurcation_point(
 
     Newton on [`hypoidjax.bifurcation_system`][] with borders from the singular vectors of the
     test matrix at the start; `value` is `measure` (see [`hypoidjax.response`][]) at the point.
-    Its `omega` and `value` carry exact derivatives w.r.t. the system's leaves.
+    Its `omega` and `value` carry exact derivatives w.r.t. the system's leaves. Where the
+    test uses the monodromy matrix, ``∂G/∂p`` is formed by forward mode in both modes (the
+    monodromy's scaled exponentials loop a value-dependent number of times, which reverse
+    mode cannot differentiate), so reverse mode then costs one JVP per parameter scalar.
     """
     n_steps = n_steps or default_floquet_steps(hb)
     u0 = jax.lax.stop_gradient(_join(x0, jnp.asarray(omega0, float)))
     b, c = _borders(_test_matrix(nondifferentiable(system), hb, u0, kind, test, n_steps))
     fun = lambda v, s: bifurcation_system(s, hb, v, b, c, kind, test=test, n_steps=n_steps)
     value = lambda v: response(system, hb, *_split(hb, system, v), measure, dof=dof, observable=observable)
-    return _attach_point(kind, fun, u0, system, tol, max_steps, value)
+    uses_monodromy = not (kind == "fold" and test == "jacobian")
+    return _attach_point(kind, fun, u0, system, tol, max_steps, value, forward_args=uses_monodromy)
 
 
 def branch_unknowns(system: AbstractSystem, branch, i: int, hb=None):
@@ -471,9 +515,10 @@ def branch_bifurcation_points(system: AbstractSystem, branch, kind: str, measure
     """Every `kind` point of `branch` located by [`hypoidjax.bifurcation_point`][].
 
     Each labelled point is tried from the midpoint of its two branch points, then from each of
-    them; the first converged start wins. **Returns** a list of
-    [`hypoidjax.PeriodicPoint`][], one per labelled point, unconverged ones included (their
-    `result` says so).
+    them; the first converged start wins. **Returns** a list of ``(point, (x0, Ω0))``, one per
+    labelled point, with the [`hypoidjax.PeriodicPoint`][] (unconverged ones included: their
+    `result` says so) and the start it was located from (differentiate the point by calling
+    `bifurcation_point` again from that start).
     """
     hb = branch.hb if hb is None else hb
     points = []
@@ -482,8 +527,13 @@ def branch_bifurcation_points(system: AbstractSystem, branch, kind: str, measure
             pt = bifurcation_point(system, hb, x0, w0, kind, measure, **kwargs)
             if bool(pt.converged):
                 break
-        points.append(pt)
+        points.append((pt, (x0, w0)))
     return points
+
+
+def float_leaves_as_arrays(system):
+    """`system` with Python-float leaves (values not converted to arrays) as float64 arrays."""
+    return jtu.tree_map(lambda a: jnp.asarray(a, float) if isinstance(a, float) else a, system)
 
 
 def _leaf_filter(system, params):
@@ -509,6 +559,8 @@ def sensitivities(fn: Callable, system: AbstractSystem, params=None, *, mode: st
     - `params`: which leaves: ``None`` (every floating-point array leaf), a boolean filter
       tree like `system`, or a function ``system -> leaf or tuple of leaves`` (as for
       `eqx.tree_at`).
+    - Python-float leaves are made arrays first (see `float_leaves_as_arrays`), so they are
+      differentiated too.
     - `mode`: ``"reverse"`` (one adjoint solve for all leaves; scalar `fn`) or ``"forward"``
       (one tangent solve per parameter element; any output shape).
 
@@ -518,6 +570,7 @@ def sensitivities(fn: Callable, system: AbstractSystem, params=None, *, mode: st
     """
     if mode not in ("reverse", "forward"):
         raise ValueError(f"`sensitivities(mode={mode!r})`: expected 'reverse' or 'forward'")
+    system = float_leaves_as_arrays(system)
     spec = _leaf_filter(system, params)
     diff, static = eqx.partition(system, spec)
     f = lambda d: fn(eqx.combine(d, static))
@@ -551,7 +604,7 @@ def sensitivity_rows(system: AbstractSystem, grads, value, response_name: str = 
     y = float(value)
     rows = []
     gl = jtu.tree_flatten_with_path(grads, is_leaf=lambda a: a is None)[0]
-    pl = dict((_path_name(p), leaf) for p, leaf in jtu.tree_flatten_with_path(system)[0])
+    pl = dict((_path_name(p), leaf) for p, leaf in jtu.tree_flatten_with_path(float_leaves_as_arrays(system))[0])
     for path, g in gl:
         if g is None:
             continue
@@ -565,3 +618,120 @@ def sensitivity_rows(system: AbstractSystem, grads, value, response_name: str = 
                 {"response": response_name, "parameter": label, "value": p[k], "derivative": d[k], "normalised": norm}
             )
     return rows
+
+
+def _fold_test(system) -> str:
+    """``"monodromy"`` for systems with switch functions (their sampled residual is piecewise
+    affine near contact changes), else ``"jacobian"``."""
+    return "monodromy" if system.switch_functions(system.reference_state()).shape[0] else "jacobian"
+
+
+def sensitivity_report(
+    system: AbstractSystem,
+    *,
+    at: tuple = (),
+    omega_range: tuple[float, float] | None = None,
+    harmonics: int = 12,
+    measures: tuple[str, ...] = ("rms",),
+    kinds: tuple[str, ...] = ("peak", "fold", "period-doubling"),
+    dof: int = 0,
+    observable=None,
+    params=None,
+    progress: Callable | None = None,
+    **continuation_kwargs,
+) -> tuple[list[dict], dict]:
+    """Reverse-mode sensitivities of response measures to every selected leaf of `system`.
+
+    **Arguments:**
+
+    - `at`: frequencies Ω where each of `measures` of the periodic solution is differentiated
+      (solved from the branch point nearest in Ω when `omega_range` is given, else from the
+      linear start).
+    - `omega_range`: ``(Ω_min, Ω_max)`` of a continued branch whose resonance peak
+      (``"peak"``: the largest `measures[0]`, value by Danskin at the refined maximum and, where
+      the peak's defining system is smooth, its frequency) and located folds and
+      period-doubling points (their Ω and `measures[0]`) are differentiated.
+    - `harmonics`: R of the harmonic balance; `kinds`: which branch responses.
+    - `params`: leaf selection as in [`hypoidjax.sensitivities`][] (default every float leaf).
+
+    **Returns:** ``(rows, summary)``: one row per (response, parameter) as
+    [`hypoidjax.sensitivity_rows`][] (the `response` column names it, e.g. ``rms@1.5``,
+    ``peak_rms``, ``fold1_omega``), and a summary of each response's value and status.
+    """
+    from .._solvers.hbm import HarmonicBalance
+
+    system = float_leaves_as_arrays(system)
+    hb = HarmonicBalance(harmonics)
+    rows, summary = [], {"responses": {}}
+    branch = None
+    say = progress or (lambda msg: None)
+    if omega_range is not None:
+        kw = {"harmonics": harmonics, **continuation_kwargs}
+        branch = continuation(nondifferentiable(system), *omega_range, **kw)
+        summary["branch"] = {"points": int(branch.n_points), "result": branch.result_message()}
+        hb = branch.hb
+
+    def record(name, fn):
+        say(f"differentiating {name}")
+        value, grads = sensitivities(fn, system, params)
+        summary["responses"][name] = {"value": float(value)}
+        rows.extend(sensitivity_rows(system, grads, value, name))
+
+    for w in at:
+        if branch is not None and int(branch.n_points):
+            n = int(branch.n_points)
+            i = int(np.argmin(np.abs(np.asarray(branch.omega)[:n] - w)))
+            x0 = hb.reduce_coeffs(system, branch.coeffs[i], branch.omega[i])
+        else:
+            x0 = None
+        sol0 = solve_hbm(nondifferentiable(system), w, hb, x0)
+        if not bool(sol0.converged):
+            summary["responses"][f"@{w:g}"] = {"error": "harmonic balance did not converge"}
+            continue
+        for m in measures:
+
+            def fixed(s, w=w, m=m, x=sol0.coeffs):
+                sol = solve_periodic(s, w, hb, x)
+                return response(s, hb, sol.coeffs, sol.omega, m, dof=dof, observable=observable)
+
+            record(f"{m}@{w:g}", fixed)
+    if branch is None or not int(branch.n_points):
+        return rows, summary
+    m0 = measures[0]
+    rk = dict(dof=dof, observable=observable)
+    if "peak" in kinds:
+        x0, w0, tau = peak_start(system, branch, m0, **rk)
+        sol = solve_hbm(nondifferentiable(system), w0, hb, x0)
+        summary["responses"]["peak_branch_point"] = {"omega": float(w0)}
+        pk = resonance_peak(system, hb, x0, w0, tau, m0, **rk)
+        if bool(pk.converged):
+            xs, ws = pk.x.reshape(hb.unknown_shape(system)), pk.omega
+            record(f"peak_{m0}", lambda s: resonance_peak(s, hb, x0, w0, tau, m0, **rk).value)
+            record("peak_omega", lambda s: resonance_peak(s, hb, x0, w0, tau, m0, **rk).omega)
+        else:
+            # Nonsmooth peak (a kink of the sampled branch): Danskin at the best branch point.
+            xs, ws = sol.coeffs, w0
+            summary["responses"]["peak_omega"] = {
+                "value": float(w0),
+                "note": "peak's defining system not smooth here (kink of the branch); frequency not differentiated",
+            }
+
+            def danskin(s):
+                q = solve_periodic(s, ws, hb, xs)
+                return response(s, hb, q.coeffs, q.omega, m0, **rk)
+
+            record(f"peak_{m0}", danskin)
+    for kind in kinds:
+        if kind == "peak":
+            continue
+        test = _fold_test(system) if kind == "fold" else "jacobian"
+        tag0 = {"fold": "fold", "period-doubling": "pd", "neimark-sacker": "ns"}[kind]
+        for j, (pt, (x0, w0)) in enumerate(branch_bifurcation_points(system, branch, kind, m0, test=test, **rk), 1):
+            tag = f"{tag0}{j}"
+            if not bool(pt.converged):
+                summary["responses"][tag] = {"error": "defining system did not converge", "omega_start": float(w0)}
+                continue
+            fn = lambda s, x0=x0, w0=w0, kind=kind, test=test: bifurcation_point(s, hb, x0, w0, kind, m0, test=test, **rk)
+            record(f"{tag}_omega", lambda s, fn=fn: fn(s).omega)
+            record(f"{tag}_{m0}", lambda s, fn=fn: fn(s).value)
+    return rows, summary
