@@ -13,11 +13,11 @@ import argparse
 import sys
 
 from ..io import check_output_dir
-from . import frf, presets, simulate, studies, study, sweep
+from . import frf, optimize, presets, sensitivity, simulate, studies, study, sweep
 from ._common import compilation_cache
 
 
-COMMANDS = (frf, sweep, simulate, study, presets, studies)
+COMMANDS = (frf, sweep, simulate, sensitivity, optimize, study, presets, studies)
 
 
 def build_parser() -> argparse.ArgumentParser:
