@@ -248,6 +248,35 @@ class HousingExcitation(AbstractComponent):
         return self.load * self.amplitude * jnp.cos(self.ratio * omega * t + self.phase)
 
 
+class FixedHousingExcitation(AbstractComponent):
+    """External force on the housing at a fixed frequency, ``F cos(ω_e t + φ)``.
+
+    As [`hypoidjax.HousingExcitation`][] but with `frequency` ω_e [rad/s] > 0 independent of the
+    mesh frequency (a mesh-frequency sweep under one external tone, Fig 6.13). Harmonic balance
+    needs ω_e = p ω/q at each point (sub-harmonic order q); time integration needs nothing.
+    """
+
+    load: Float[Array, " n"] = eqx.field(converter=_arr)
+    amplitude: Float[Array, ""] = eqx.field(converter=_arr)
+    frequency: Float[Array, ""] = eqx.field(converter=_arr)
+    phase: Float[Array, ""] = eqx.field(converter=_arr, default=0.0)
+
+    def __check_init__(self):
+        w = "FixedHousingExcitation"
+        if self.load.ndim != 1:
+            raise _shape_error(w, "load", self.load.shape, "(n_housing,)")
+        check_nonnegative(w, "amplitude", self.amplitude)
+        check_positive(w, "frequency", self.frequency)
+
+    @property
+    def ndof_local(self) -> int:
+        return self.load.shape[0]
+
+    def external_force(self, t, omega):
+        del omega
+        return self.load * self.amplitude * jnp.cos(self.frequency * t + self.phase)
+
+
 def _housing_slot(system: Assembly, name: str):
     comp = system.component(name)
     if not isinstance(comp, HousingComponent):

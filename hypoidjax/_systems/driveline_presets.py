@@ -58,7 +58,13 @@ from .._components.housing import (
     table_6_2_example,
     table_6_2_matrices,
 )
-from .._components.housing_component import HousingComponent, HousingExcitation, HousingMount, modal_substructure
+from .._components.housing_component import (
+    FixedHousingExcitation,
+    HousingComponent,
+    HousingExcitation,
+    HousingMount,
+    modal_substructure,
+)
 from .._components.mesh import MeshFlank, MeshModel
 from .._components.mesh_synthesis import spiral_bevel_mesh
 from .._components.propshaft import UniversalJoint, table_7_1_propshaft
@@ -238,11 +244,26 @@ def attach_housing(
 
 
 def attach_excitation(
-    asm: Assembly, output, amplitude, ratio, housing: str = "housing", name: str = "excitation", phase=0.0
+    asm: Assembly,
+    output,
+    amplitude,
+    ratio=None,
+    housing: str = "housing",
+    name: str = "excitation",
+    phase=0.0,
+    frequency_hz=None,
 ) -> Assembly:
-    """`asm` with a [`hypoidjax.HousingExcitation`][] at `output` (name or row) of the housing `housing`."""
+    """`asm` with an external force at `output` (name or row) of the housing `housing`.
+
+    Either `ratio` (a [`hypoidjax.HousingExcitation`][] at `ratio` × mesh frequency) or
+    `frequency_hz` (a [`hypoidjax.FixedHousingExcitation`][] at a fixed frequency [Hz]).
+    """
     comp = asm.component(housing)
-    exc = HousingExcitation.at_output(comp, output, amplitude, ratio, phase)
+    if (ratio is None) == (frequency_hz is None):
+        raise ValueError("`attach_excitation` needs exactly one of `ratio` and `frequency_hz`.")
+    exc = HousingExcitation.at_output(comp, output, amplitude, 1.0 if ratio is None else ratio, phase)
+    if frequency_hz is not None:
+        exc = FixedHousingExcitation(exc.load, exc.amplitude, 2 * np.pi * jnp.asarray(frequency_hz, float), exc.phase)
     i = asm.component_names.index(housing)
     return Assembly(
         asm.components + (exc,),
@@ -370,11 +391,16 @@ def ch6_rotor_with_housing(kind: str = "full", n_modes: int = 10, **rotor) -> As
     return attach_housing(asm, housing, seats)
 
 
-def ch6_external(point: str = "point1", ratio=6 / 5, n_modes: int = 10, **rotor) -> Assembly:
-    """Identified housing (`n_modes`) with 2000 N at `point` ("point1"/"point2"), frequency `ratio` × mesh."""
+def ch6_external(point: str = "point1", ratio=6 / 5, n_modes: int = 10, frequency_hz=None, **rotor) -> Assembly:
+    """Identified housing (`n_modes`) with 2000 N at `point` ("point1"/"point2").
+
+    At `ratio` × the mesh frequency, or at a fixed `frequency_hz` (then `ratio` is ignored).
+    """
     if point not in EXTERNAL_POINTS:
         raise ValueError(f"`ch6_external(point=...)` got {point!r}; expected one of {list(EXTERNAL_POINTS)}.")
     asm = ch6_rotor_with_housing("identified", n_modes, **rotor)
+    if frequency_hz is not None:
+        return attach_excitation(asm, EXTERNAL_POINTS[point], EXTERNAL_AMPLITUDE, frequency_hz=frequency_hz)
     return attach_excitation(asm, EXTERNAL_POINTS[point], EXTERNAL_AMPLITUDE, ratio)
 
 
@@ -422,43 +448,48 @@ DRIVELINE_PRESETS = {
 }
 
 
+@eqx.filter_jit
+def _hbm_batch(system, omega, hb):
+    from .._solvers.hbm import solve_hbm
+
+    def one(w):
+        sol = solve_hbm(system, w, hb)
+        return sol.coeffs, sol.converged
+
+    return jax.vmap(one)(omega)
+
+
+@eqx.filter_jit
+def _observable_batch(system, coeffs, omega, hb):
+    def one(c, w):
+        t, q, v, _ = hb.states(c, w)
+        return jax.vmap(lambda ti, qi, vi: system.observables(ti, qi, vi, w))(t, q, v)
+
+    return jax.vmap(one)(coeffs, omega)
+
+
 def hbm_points(system: Assembly, hz, n_harmonics: int, subharmonic: int = 1):
     """Harmonic balance (condensed) at each mesh frequency of `hz` [Hz], one compiled batch.
 
     Each point starts from the linear solution (`hb.initial_coeffs`): suited to drivelines whose
     contact stays closed (no folds to follow). Returns ``(omega, coeffs, converged)``:
     internal Ω ``(P,)``, full coefficients ``(P, 2R+1, ndof)`` and the convergence mask.
+    Systems of the same structure share one compilation.
     """
     from .._solvers.condensed import CondensedHarmonicBalance
-    from .._solvers.hbm import solve_hbm
 
-    hb = CondensedHarmonicBalance(n_harmonics, subharmonic=subharmonic)
     omega = system.hz_to_omega(jnp.asarray(hz, float))
-
-    @eqx.filter_jit
-    def run(system, omega):
-        def one(w):
-            sol = solve_hbm(system, w, hb)
-            return sol.coeffs, sol.converged
-
-        return jax.vmap(one)(omega)
-
-    coeffs, ok = run(system, omega)
+    coeffs, ok = _hbm_batch(system, omega, CondensedHarmonicBalance(n_harmonics, subharmonic=subharmonic))
     return omega, coeffs, ok
+
+
+def observable_samples(system: Assembly, coeffs, omega, n_harmonics: int, subharmonic: int = 1, n_samples=None):
+    """Every observable (SI) at `n_samples` instants of the response period: ``{name: (P, n)}``."""
+    from .._solvers.hbm import HarmonicBalance
+
+    return _observable_batch(system, coeffs, omega, HarmonicBalance(n_harmonics, n_samples, subharmonic))
 
 
 def mesh_force_samples(system: Assembly, coeffs, omega, n_harmonics: int, subharmonic: int = 1, n_samples=None):
     """Mesh force F_m [N] at `n_samples` instants of the response period, ``(P, n)`` for ``(P, 2R+1, ndof)``."""
-    from .._solvers.hbm import HarmonicBalance
-
-    hb = HarmonicBalance(n_harmonics, n_samples, subharmonic)
-
-    @eqx.filter_jit
-    def run(system, coeffs, omega):
-        def one(c, w):
-            t, q, v, _ = hb.states(c, w)
-            return jax.vmap(lambda ti, qi, vi: system.observables(ti, qi, vi, w)["mesh_force"])(t, q, v)
-
-        return jax.vmap(one)(coeffs, omega)
-
-    return run(system, coeffs, omega)
+    return observable_samples(system, coeffs, omega, n_harmonics, subharmonic, n_samples)["mesh_force"]
