@@ -50,12 +50,12 @@ def _subparsers():
 
 def test_every_command_is_registered_with_help():
     subs = _subparsers()
-    assert set(subs) == {"frf", "sweep", "simulate", "study", "presets", "studies"}
+    assert {"frf", "sweep", "simulate", "sensitivity", "optimize", "study", "presets", "studies"} == set(subs)
     assert len(COMMANDS) == len(subs)
     for name, p in subs.items():
         text = p.format_help()
         assert text.strip(), name
-        if name in ("sweep", "simulate", "study"):
+        if name in ("sweep", "simulate", "study", "sensitivity"):
             assert "--out DIR" in text and "(required" in text, name
 
 

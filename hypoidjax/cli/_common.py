@@ -85,13 +85,12 @@ def add_table_arguments(p, table: str, flags: dict[str, str], title: str) -> Non
             kw["choices"] = o.choices
             kw.pop("metavar")
         g.add_argument(flag, dest=key, help=f"{o.doc}{unit} ({default}config [{table}] {key})", **kw)
+    p.set_defaults(**{f"_{table}_keys": tuple(flags.values())})
 
 
 def table_values(args, table: str) -> dict:
-    """The ``[table]`` keys typed on the command line (``None`` where not given)."""
-    from ..io.config import TABLES
-
-    return {k: getattr(args, k) for k in TABLES[table] if hasattr(args, k)}
+    """The ``[table]`` keys of the options `add_table_arguments` made (``None`` where not typed)."""
+    return {k: getattr(args, k) for k in getattr(args, f"_{table}_keys", ())}
 
 
 def compilation_cache(args) -> dict:

@@ -150,7 +150,9 @@ INTEGRATION_OPTIONS = {
     "n_locate": Option(int, 2, "1", "rk8-switch only: Newton iterations placing a step end on a switch"),
 }
 TABLES = {"solver": SOLVER_OPTIONS, "integration": INTEGRATION_OPTIONS}
-TOP_KEYS = ("preset", "model", "physical", "scales", "solver", "integration")
+TOP_KEYS = ("preset", "model", "physical", "scales", "solver", "integration", "design")
+#: Tables read by one command only and validated there (``[design]``: ``hypoidjax optimize``).
+COMMAND_TABLES = ("design",)
 
 
 def _bad(path: str, value: Any, expected: str) -> ValueError:
@@ -401,7 +403,7 @@ def _geared_rotor(cfg: dict):
             "config key 'model.kind' = 'geared-rotor': geared-rotor configs are not available in this build"
         ) from None
     for key in cfg:
-        if key not in ("preset", "model", *TABLES):
+        if key not in ("preset", "model", *TABLES, *COMMAND_TABLES):
             raise _bad(key, cfg[key], "no such table for a geared-rotor config ([model], [solver], [integration])")
     table = dict(cfg["model"])
     if "preset" in cfg:
