@@ -1,8 +1,8 @@
 """Convergence of the baseline's folds and peak in the number of AFT samples n (R fixed).
 
 The backlash force has a kinked derivative, so its DFT converges only algebraically in n;
-this study picks the default samples per harmonic. Prints the fold frequencies and the peak
-RMS for each n and their differences from the finest n.
+this study picks the default samples per harmonic. Prints the located fold frequencies and
+the located peak RMS for each n and their differences from the finest n.
 
     python benchmarks/bench_samples.py [--harmonics 16]
 """
@@ -25,7 +25,7 @@ def main():
     for n in ns:
         b = hj.continuation(pair, 0.3, 1.0, harmonics=r, samples=n, stability=False)
         tp = np.array(b.turning_points()[:4] + [np.nan] * max(0, 4 - len(b.turning_points())))
-        rows.append((n, tp, float(np.max(np.asarray(b.rms[: len(b)])))))
+        rows.append((n, tp, float(b.peak().rms)))
     ref_tp, ref_peak = rows[-1][1], rows[-1][2]
     print(f"R = {r}; reference n = {rows[-1][0]}")
     print(f"{'n':>6} {'n/R':>6} {'folds':>40} {'max |Δfold|':>12} {'peak rms':>10} {'|Δpeak|/peak':>13}")
