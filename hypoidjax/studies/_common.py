@@ -26,11 +26,14 @@ def period1(system, quick: bool, omega_min=0.2, omega_max=2.5):
 
 
 def branch_facts(branch) -> dict:
-    """Numbers of a period-1 branch: folds, peak, double-sided range, instability ranges."""
-    from hypoidjax._workflows.subharmonics import unstable_ranges
+    """Numbers of a period-1 branch: folds, located peak, impact ranges, instability ranges.
 
+    `unstable_doubling`: the Ω ranges unstable by period doubling or a Neimark-Sacker pair (the
+    sub-harmonic and quasi-periodic instabilities; saddles between folds excluded).
+    """
     d = branch.to_numpy()
-    i = int(np.argmax(d["rms"]))
+    peak = branch.peak()
+    unstable = sorted(branch.unstable_ranges("period-doubling") + branch.unstable_ranges("neimark-sacker"))
     double = d["xmin"] < -1.0
     single = (d["xmin"] <= 1.0) & ~double
     rng = lambda m: [float(d["omega"][m].min()), float(d["omega"][m].max())] if m.any() else None
@@ -39,14 +42,14 @@ def branch_facts(branch) -> dict:
         # the double-sided impact peak, not physical folds.
         turning_points=[round(w, 5) for w in branch.turning_points(merge_tol=0.005)],
         turning_points_raw=[round(w, 5) for w in branch.turning_points(merge_tol=0.0)],
-        peak=dict(omega=float(d["omega"][i]), rms=float(d["rms"][i])),
+        peak=dict(omega=float(peak.omega), rms=float(peak.rms)),
         n_points=int(len(d["omega"])),
         result=branch.result_message(),
         single_sided_omega=rng(single),
         double_sided_omega=rng(double),
         double_sided_all_stable=bool(d["stable"][double].all()) if double.any() else None,
-        unstable_doubling=[list(r) for r in unstable_ranges(d["omega"], d["stable"], d["multipliers"])],
-        bifurcations=[(lab, round(w, 5)) for _, lab, w in branch.bifurcations()],
+        unstable_doubling=[list(r) for r in unstable],
+        bifurcations=[(p.kind, round(float(p.omega), 5)) for p in branch.bifurcations()],
     )
 
 
@@ -54,13 +57,6 @@ def peak_near(d, lo, hi) -> float:
     """Largest RMS of a branch with Ω in [lo, hi] (super-harmonic peaks)."""
     m = (d["omega"] >= lo) & (d["omega"] <= hi)
     return float(d["rms"][m].max()) if m.any() else float("nan")
-
-
-def rms_on_grid(d, grid):
-    """RMS of the first (lowest) solution at each Ω of `grid` on the monotone start of a branch."""
-    w, r = d["omega"], d["rms"]
-    stop = np.argmax(np.diff(w) < 0) + 1 if np.any(np.diff(w) < 0) else len(w)
-    return np.interp(grid, w[:stop], r[:stop], left=np.nan, right=np.nan)
 
 
 def write_table(path, columns: list[str], rows):
@@ -111,22 +107,14 @@ def ni_settings(quick: bool) -> dict:
 
 
 def sweep_up(system, quick: bool, lo=0.2, hi=2.5, step_full=0.01, step_quick=0.1):
-    from hypoidjax._workflows.sweeps import frequency_grid, sequential_sweep
-
-    grid = frequency_grid(lo, hi, step_quick if quick else step_full, "up")
-    return sequential_sweep(system, grid, **ni_settings(quick))
-
-
-def sweep_rows(res):
-    return res.rows()
+    grid = hj.frequency_grid(lo, hi, step_quick if quick else step_full, "up")
+    return hj.sequential_sweep(system, grid, **ni_settings(quick))
 
 
 def subharmonic_branches(system, p1, quick, lo=0.2, hi=2.5):
     """Period-2 branches by switching at every doubling of `p1` not already covered."""
-    from hypoidjax._workflows.existence import period2_branches
-
     kw = {k: v for k, v in settings(quick).items() if k != "harmonics"}
-    return period2_branches(system, p1, lo, hi, **kw)
+    return hj.period2_branches(system, p1, lo, hi, **kw)
 
 
 def sub_facts(b) -> dict:

@@ -132,7 +132,6 @@ def jumps_study(out, quick, names, text_jumps, study, title):
     (no numbers given) must show no aperiodic motion.
     """
     import hypoidjax as hj
-    from hypoidjax._workflows.sweeps import class_changes
     from hypoidjax.plotting import branches as bplot
 
     out = pathlib.Path(out)
@@ -145,7 +144,7 @@ def jumps_study(out, quick, names, text_jumps, study, title):
         p1 = bf.period1(system, quick)
         p2 = bf.subharmonic_branches(system, p1, quick)
         sweep = bf.sweep_up(system, quick, lo=0.5, step_full=JUMP_STEPS[1], step_quick=JUMP_STEPS[0])
-        jumps = sorted(float(x) for x in class_changes(sweep))
+        jumps = sorted(float(x) for x in hj.class_changes(sweep))
         seq = [(float(w), str(r["period"]), r["impact"]) for w, r in zip(np.asarray(sweep.omega), sweep.rows())]
         aperiodic = bool(np.any((np.asarray(sweep.period) == 0) & np.asarray(sweep.ok)))
         cases[n] = dict(

@@ -46,11 +46,9 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     system = hj.preset("ch3-baseline")
     br = bf.period1(system, quick)
     d = br.to_numpy()
-    from hypoidjax._workflows.sweeps import frequency_grid, sequential_sweep
-
     step = 0.1 if quick else 0.02
-    up = sequential_sweep(system, frequency_grid(0.2, 2.5, step, "up"), **bf.ni_settings(quick))
-    down = sequential_sweep(system, frequency_grid(0.2, 2.5, step, "down"), **bf.ni_settings(quick))
+    up = hj.sequential_sweep(system, hj.frequency_grid(0.2, 2.5, step, "up"), **bf.ni_settings(quick))
+    down = hj.sequential_sweep(system, hj.frequency_grid(0.2, 2.5, step, "down"), **bf.ni_settings(quick))
     fig, ax = bplot.figure(2, 1)
     for k, q in enumerate(("rms", "mean")):
         bplot.branch_axes(ax[k, 0], [br], q, labels=["HBM"], log=(q == "rms"))

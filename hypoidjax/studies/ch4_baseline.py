@@ -30,19 +30,16 @@ TEXT_CLASSES = {
 
 
 def classify(system, omega, quick, y0=None):
-    from hypoidjax._solvers.analysis import IMPACT_NAMES, period_label, spectrum, summarise
-    from hypoidjax._solvers.integrate import lyapunov_exponent, steady_state
-
     kw = bf.ni_settings(quick)
-    ss = steady_state(system, omega, y0, **kw)
-    s = summarise(ss.y, kw["samples_per_period"])
-    ly = lyapunov_exponent(system, omega, ss.y_final, n_periods=40 if quick else 300)
-    freq, amp = spectrum(ss.y[:, 0], kw["samples_per_period"], omega)
+    ss = hj.steady_state(system, omega, y0, **kw)
+    s = hj.summarise(ss.y, kw["samples_per_period"])
+    ly = hj.lyapunov_exponent(system, omega, ss.y_final, n_periods=40 if quick else 300)
+    freq, amp = hj.spectrum(ss.y[:, 0], kw["samples_per_period"], omega)
     return (
         ss,
         dict(
-            period=period_label(s.period),
-            impact=IMPACT_NAMES[int(s.impact)],
+            period=hj.period_label(s.period),
+            impact=hj.IMPACT_NAMES[int(s.impact)],
             lyapunov=float(ly.exponent),
             rms=float(s.rms),
             mean=float(s.mean),
@@ -72,8 +69,6 @@ def motion_figure(path, ss, spec, title):
 def run(out: pathlib.Path, quick: bool = False) -> dict:
     out = pathlib.Path(out)
     system = hj.preset("ch4-baseline")
-    from hypoidjax._workflows.subharmonics import branch_from_state
-
     p1 = bf.period1(system, quick)
     p2 = bf.subharmonic_branches(system, p1, quick)
     kw = {k: v for k, v in bf.settings(quick).items() if k != "harmonics"}
@@ -86,12 +81,12 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         motion_figure(out / f"motion_{w:g}.png", ss, spec, f"Ω = {w:g}: period {c['period']}, {c['impact']} impact")
     # Period-3 branch from the NI state at 1.75 (and a period-2 one from 0.95 if switching missed it).
     p3 = (
-        branch_from_state(system, 1.75, motions[1.75].y, 64, 3, 0.2, 2.5, harmonics=3 * r, **kw)
+        hj.branch_from_state(system, 1.75, motions[1.75].y, 64, 3, 0.2, 2.5, harmonics=3 * r, **kw)
         if classes["1.75"]["period"] == 3
         else None
     )
     if not any(b.omega_range()[0] <= 0.95 <= b.omega_range()[1] for b in p2) and classes["0.95"]["period"] == 2:
-        b = branch_from_state(system, 0.95, motions[0.95].y, 64, 2, 0.2, 2.5, harmonics=2 * r, **kw)
+        b = hj.branch_from_state(system, 0.95, motions[0.95].y, 64, 2, 0.2, 2.5, harmonics=2 * r, **kw)
         if b is not None:
             p2.append(b)
     sweep = bf.sweep_up(system, quick, step_full=0.01, step_quick=0.1)
@@ -142,8 +137,6 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         period1=bf.branch_facts(p1),
         period2=[bf.sub_facts(b) for b in p2],
         period3=bf.sub_facts(p3) if p3 else None,
-        sweep_class_changes=[
-            float(x) for x in __import__("hypoidjax._workflows.sweeps", fromlist=["x"]).class_changes(sweep)
-        ],
+        sweep_class_changes=[float(x) for x in hj.class_changes(sweep)],
     )
     return bf.dump(out, summary)

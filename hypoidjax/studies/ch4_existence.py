@@ -23,8 +23,7 @@ def total(ranges):
 
 
 def run(out: pathlib.Path, quick: bool = False) -> dict:
-    from hypoidjax._workflows.existence import existence_map
-    from hypoidjax._workflows.sweeps import frequency_grid
+    import hypoidjax as hj
     from hypoidjax.plotting import branches as bplot
     from hypoidjax.presets import baseline_pair
 
@@ -35,7 +34,7 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     kw = dict(
         harmonics=s["harmonics"],
         continuation_kw={k: v for k, v in s.items() if k != "harmonics"},
-        ni_omegas=frequency_grid(0.3, 2.4, 0.3 if quick else 0.05, "up"),
+        ni_omegas=hj.frequency_grid(0.3, 2.4, 0.3 if quick else 0.05, "up"),
         ni_kw=bf.ni_settings(quick),
         period3=not quick,
     )
@@ -43,7 +42,7 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     fig, ax = bplot.figure(2, 2)
     rows = []
     for k, (name, systems) in enumerate(fam.items()):
-        maps = existence_map(systems, **kw)
+        maps = hj.existence_map(systems, **kw)
         sub = [m["subharmonic_ranges"] for m in maps]
         chaos = [m["chaos_ranges"] for m in maps]
         label = "T̃p" if name == "load" else "|ẽ3|"
