@@ -100,6 +100,7 @@ def optimise_design(
     steps: int = 30,
     penalty: Callable | None = None,
     tol: float = 1e-6,
+    gtol: float = 1e-6,
     max_failures: int = 4,
     names: Sequence[str] | None = None,
 ) -> DesignResult:
@@ -115,7 +116,8 @@ def optimise_design(
     - `optimiser`: an optax transformation (default ``optax.adam(0.2)`` in the unconstrained
       coordinates).
     - `steps`: iterations; `tol`: stop when the objective changes by less than `tol`
-      (relative) over two iterations.
+      (relative) over two iterations; `gtol`: stop when the gradient norm in the
+      unconstrained coordinates falls below `gtol`.
     - `penalty`: optional ``params -> scalar`` cost added to the objective (a JAX function).
     - `max_failures`: consecutive failed evaluations before giving up.
     - `names`: parameter names for the history (default ``p0, p1, ...``).
@@ -177,6 +179,9 @@ def optimise_design(
         if best is None or value < best[0]:
             best = (value, params, sys_z)
         good_z, good_state, good_start, last_grad = z, state, ev.start, gz
+        if float(jnp.linalg.norm(gz)) < gtol:
+            message = f"converged: gradient norm below {gtol:g}"
+            break
         updates, state = opt.update(gz, state, z)
         z = z + scale * updates
         ok_hist = [h["objective"] for h in history if h["ok"]]
