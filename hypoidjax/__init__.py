@@ -162,6 +162,11 @@ from ._systems.assembly import (
 )
 from ._systems.geared_rotor import GearedRotor as GearedRotor, linear_modes as linear_modes
 from ._systems.rotor_presets import rotor_from_config as rotor_from_config, table_5_1_rotor as table_5_1_rotor
+from ._solvers.observables import (
+    branch_statistics as branch_statistics,
+    observable_statistics as observable_statistics,
+    record_statistics as record_statistics,
+)
 from ._components.housing_component import (
     HousingComponent as HousingComponent,
     HousingExcitation as HousingExcitation,
