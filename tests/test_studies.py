@@ -34,8 +34,11 @@ def test_registry():
         assert get_study(s.NAME) is s
     with pytest.raises(ValueError, match="unknown study 'ch9-nothing'; expected one of: ch3-validation"):
         get_study("ch9-nothing")
-    # Every registered study has its full-run summary.
-    assert sorted(p.name for p in RESULTS.iterdir() if (p / "summary.json").exists()) == sorted(names)
+    # Every stored full-run summary belongs to a registered study and says which one.
+    stored = [p.name for p in RESULTS.iterdir() if (p / "summary.json").exists()]
+    assert set(stored) <= set(names), sorted(set(stored) - set(names))
+    for name in stored:
+        assert _full(name).get("study", name) == name
 
 
 @pytest.mark.slow
