@@ -292,3 +292,9 @@ def test_bad_out_fails_before_the_inputs_are_loaded(tmp_path, capsys, monkeypatc
     assert (tmp_path / "f").is_file()
     assert main(["sweep", "ch3-baseline", "--out", str(tmp_path / "f")]) == 2
     assert "existing file" in _one_error_line(capsys)
+
+
+def test_design_table_is_left_to_optimize():
+    assert resolve({"design": {"parameters": ["zeta"]}, "model": {"Tp": 0.2}}).system.Tp == 0.2
+    with pytest.raises(ValueError, match="config key 'designs'"):
+        resolve({"designs": {}})
