@@ -21,11 +21,7 @@ nav:
   - Components: components.md
   - Studies: studies.md
   - Contact data format: contact_data_format.md
-  - Tutorials:
-      - Quick start: notebooks/01_quickstart.ipynb
-      - Sub-harmonics and chaos: notebooks/02_subharmonics_and_chaos.ipynb
-      - Components: notebooks/03_components.ipynb
-      - Housing and propeller shaft: notebooks/04_housing_and_propshaft.ipynb
+  - Tutorials: []  # filled from notebooks/ by docs/hooks/notebooks_nav.py
   - API reference:
       - api/index.md
       - api/systems.md
@@ -41,6 +37,7 @@ nav:
 
 hooks:
   - docs/hooks/api_pages.py
+  - docs/hooks/notebooks_nav.py
 
 exclude_docs: |
   hooks/
