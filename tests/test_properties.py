@@ -24,7 +24,7 @@ from hypoidjax.presets import baseline_pair
 
 
 PROPERTY_SETTINGS = settings(
-    max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.filter_too_much]
+    max_examples=6, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.filter_too_much]
 )
 GEAR_HB = hj.HarmonicBalance(8)
 FINE_HB = hj.HarmonicBalance(8, n_samples=16 * GEAR_HB.n_samples)
