@@ -209,6 +209,42 @@ from ._workflows.sweeps import (
     frequency_grid as frequency_grid,
     sequential_sweep as sequential_sweep,
 )
+from ._workflows.batch import (
+    batched_continuation as batched_continuation,
+    batched_solve_hbm as batched_solve_hbm,
+    batched_steady_state as batched_steady_state,
+    parameter_grid as parameter_grid,
+    stack_systems as stack_systems,
+    unstack as unstack,
+)
+from ._workflows.design import (
+    DesignResult as DesignResult,
+    Evaluation as Evaluation,
+    band_peak_objective as band_peak_objective,
+    differentiable_objective as differentiable_objective,
+    grid_search as grid_search,
+    optimise_design as optimise_design,
+)
+from ._workflows.distributed import (
+    batch_mesh as batch_mesh,
+    initialise_distributed as initialise_distributed,
+    sharded_vmap as sharded_vmap,
+)
+from ._workflows.sensitivity import (
+    PeriodicPoint as PeriodicPoint,
+    bifurcation_point as bifurcation_point,
+    bifurcation_system as bifurcation_system,
+    branch_bifurcation_points as branch_bifurcation_points,
+    implicit_unknowns as implicit_unknowns,
+    peak_system as peak_system,
+    resonance_peak as resonance_peak,
+    response as response,
+    sensitivities as sensitivities,
+    sensitivity_report as sensitivity_report,
+    sensitivity_rows as sensitivity_rows,
+    signal_samples as signal_samples,
+    solve_periodic as solve_periodic,
+)
 from .presets import PRESETS as PRESETS, preset as preset, preset_names as preset_names
 
 
