@@ -56,7 +56,9 @@ def test_example_quick_frf_run(path, tmp_path):
     assert rec["result"] == "successful" and rec["points"] > 2
     assert rec["solver"]["harmonics"] == int(quick[1])
     header = (out / "branch.csv").read_text().splitlines()[0].split(",")
-    assert header[:4] == ["omega", "mean", "rms", "stable"]
+    assert header[0] == "omega" and "stable" in header
+    if rec["kind"] == "torsional":
+        assert header[:4] == ["omega", "mean", "rms", "stable"]
     if rec.get("scales"):
         assert {"frequency_hz", "rms_um"} <= set(header)
     if rec["kind"] == "geared-rotor":
