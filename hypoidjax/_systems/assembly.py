@@ -451,7 +451,7 @@ def _static_equilibrium(system: Assembly):
     return system.static_equilibrium()
 
 
-def count_rigid_modes(mass, stiffness, rtol: float = 1e-9) -> int:
+def count_rigid_modes(mass, stiffness, rtol: float = 1e-12) -> int:
     """Number of zero eigenvalues of ``K φ = λ M φ`` (relative to the largest), from concrete matrices."""
     import scipy.linalg
 
