@@ -453,7 +453,8 @@ def _hbm_batch(system, omega, hb):
     from .._solvers.hbm import solve_hbm
 
     def one(w):
-        sol = solve_hbm(system, w, hb)
+        # plain Newton: under vmap a Levenberg-Marquardt fallback would run at every point
+        sol = solve_hbm(system, w, hb, damped_fallback=False)
         return sol.coeffs, sol.converged
 
     return jax.vmap(one)(omega)

@@ -26,8 +26,10 @@ from . import (
     ch4_te,
     ch5_bearing_stiffness,
     ch5_support_stiffness,
+    ch6_external_excitation,
     ch6_housing_coupling,
     ch6_housing_identification,
+    ch7_propshaft_coupling,
     ch7_propshaft_modes,
 )
 
@@ -49,7 +51,9 @@ STUDIES: tuple[ModuleType, ...] = (
     ch5_support_stiffness,
     ch6_housing_identification,
     ch6_housing_coupling,
+    ch6_external_excitation,
     ch7_propshaft_modes,
+    ch7_propshaft_coupling,
 )
 
 
