@@ -72,8 +72,10 @@ def main():
     members = [B.unstack(stacked, i) for i in range(b)]
     t_b = best_of(lambda: batched(stacked), args.repeats)
     t_l = best_of(lambda: [single(m) for m in members], args.repeats)
-    print(f"solve_hbm over {b} parameter sets (R = 8): batched {1e3 * t_b:8.2f} ms, loop {1e3 * t_l:8.2f} ms, "
-          f"loop/batched {t_l / t_b:5.2f}x")
+    print(
+        f"solve_hbm over {b} parameter sets (R = 8): batched {1e3 * t_b:8.2f} ms, loop {1e3 * t_l:8.2f} ms, "
+        f"loop/batched {t_l / t_b:5.2f}x"
+    )
 
     bc = min(b, 8)
     st_c = B.parameter_grid(system, lambda s: (s.zeta, s.Tp), grid[:bc])
@@ -81,8 +83,10 @@ def main():
     members_c = [B.unstack(st_c, i) for i in range(bc)]
     t_bc = best_of(lambda: B.batched_continuation(st_c, 1.2, 2.4, **kw).rms, 1)
     t_lc = best_of(lambda: [hj.continuation(m, 1.2, 2.4, **kw).rms for m in members_c], 1)
-    print(f"continuation over {bc} parameter sets (R = 8, Ω 1.2-2.4): batched {t_bc:6.2f} s, loop {t_lc:6.2f} s, "
-          f"loop/batched {t_lc / t_bc:5.2f}x")
+    print(
+        f"continuation over {bc} parameter sets (R = 8, Ω 1.2-2.4): batched {t_bc:6.2f} s, loop {t_lc:6.2f} s, "
+        f"loop/batched {t_lc / t_bc:5.2f}x"
+    )
 
 
 if __name__ == "__main__":

@@ -38,8 +38,17 @@ def damping_design():
     obj = _rms_at(1.1)
     pen = lambda p: 2.0 * p[0]
     res = D.optimise_design(
-        obj, system, lambda s: s.c, [0.02], [1.0], start=start, penalty=pen, steps=40, gtol=1e-4,
-        optimiser=optax.adam(optax.exponential_decay(0.3, 8, 0.5)), names=["c"],
+        obj,
+        system,
+        lambda s: s.c,
+        [0.02],
+        [1.0],
+        start=start,
+        penalty=pen,
+        steps=40,
+        gtol=1e-4,
+        optimiser=optax.adam(optax.exponential_decay(0.3, 8, 0.5)),
+        names=["c"],
     )
     grid = D.grid_search(obj, system, lambda s: s.c, np.linspace(0.02, 1.0, 50)[:, None], start=start, penalty=pen)
     return res, grid
@@ -65,8 +74,17 @@ def test_failed_evaluations_recorded_never_used():
             return D.Evaluation(float("nan"), None, False, st, {})
         return ev
 
-    res = D.optimise_design(flaky, system, lambda s: s.c, [0.02], [1.0], start=start, steps=12,
-                            penalty=lambda p: 0.0 * p[0], optimiser=optax.sgd(5.0))
+    res = D.optimise_design(
+        flaky,
+        system,
+        lambda s: s.c,
+        [0.02],
+        [1.0],
+        start=start,
+        steps=12,
+        penalty=lambda p: 0.0 * p[0],
+        optimiser=optax.sgd(5.0),
+    )
     fails = [h for h in res.history if not h["ok"]]
     assert fails, "more damping lowers the RMS: the optimiser must walk into the failing region"
     assert all(np.isnan(h["objective"]) for h in fails)

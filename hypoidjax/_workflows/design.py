@@ -158,8 +158,16 @@ def optimise_design(
         row = {"iteration": it, **{n: float(v) for n, v in zip(names, params)}, "step_scale": scale}
         if not ev.ok:
             fails += 1
-            history.append({**row, "objective": float("nan"), "response": float("nan"), "penalty": float("nan"),
-                            "grad_norm": float("nan"), "ok": False})
+            history.append(
+                {
+                    **row,
+                    "objective": float("nan"),
+                    "response": float("nan"),
+                    "penalty": float("nan"),
+                    "grad_norm": float("nan"),
+                    "ok": False,
+                }
+            )
             if fails > max_failures:
                 message = f"gave up after {fails} consecutive failed evaluations"
                 break
@@ -174,8 +182,16 @@ def optimise_design(
         dp_dz = (hi - lo) * jax.nn.sigmoid(z) * (1 - jax.nn.sigmoid(z))
         gz = (_leaf_grads(ev.grads, where, params.size) + pgrad) * dp_dz
         value = float(ev.value) + float(pval)
-        history.append({**row, "objective": value, "response": float(ev.value), "penalty": float(pval),
-                        "grad_norm": float(jnp.linalg.norm(gz)), "ok": True})
+        history.append(
+            {
+                **row,
+                "objective": value,
+                "response": float(ev.value),
+                "penalty": float(pval),
+                "grad_norm": float(jnp.linalg.norm(gz)),
+                "ok": True,
+            }
+        )
         if best is None or value < best[0]:
             best = (value, params, sys_z)
         good_z, good_state, good_start, last_grad = z, state, ev.start, gz
@@ -286,8 +302,22 @@ def band_peak_objective(
         if not br.ok or not np.any(inband):
             return Evaluation(float("nan"), None, False, start, {"message": br.result_message()})
         vals = np.array(
-            [float(response(sc, hb, hb.reduce_coeffs(sc, br.coeffs[i], br.omega[i]), br.omega[i], measure,
-                            dof=dof, observable=observable)) if inband[i] else -np.inf for i in range(n)]
+            [
+                float(
+                    response(
+                        sc,
+                        hb,
+                        hb.reduce_coeffs(sc, br.coeffs[i], br.omega[i]),
+                        br.omega[i],
+                        measure,
+                        dof=dof,
+                        observable=observable,
+                    )
+                )
+                if inband[i]
+                else -np.inf
+                for i in range(n)
+            ]
         )
         i = int(np.argmax(vals))
         omega = float(w[i])

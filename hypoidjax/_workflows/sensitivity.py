@@ -35,10 +35,10 @@ from jaxtyping import Array, Float, Int
 
 from .._fourier import basis, derivative_matrix
 from .._results import RESULTS
-from .._system import AbstractSystem
 from .._solvers.continuation import BIFURCATION_LABELS, continuation
 from .._solvers.floquet import default_floquet_steps, monodromy
 from .._solvers.hbm import solve_hbm
+from .._system import AbstractSystem
 
 
 #: Scalar response measures of a periodic signal ``s(t)`` (a DOF or an observable).
@@ -306,9 +306,7 @@ def bordered_test(a, b, c):
     orthogonal to its null space); smooth in ``A`` near a simple singularity.
     """
     n = a.shape[0]
-    m = jnp.concatenate(
-        [jnp.concatenate([a, b[:, None]], axis=1), jnp.concatenate([c, jnp.zeros(1)])[None, :]], axis=0
-    )
+    m = jnp.concatenate([jnp.concatenate([a, b[:, None]], axis=1), jnp.concatenate([c, jnp.zeros(1)])[None, :]], axis=0)
     return jnp.linalg.solve(m, jnp.zeros(n + 1).at[-1].set(1.0))[-1]
 
 
@@ -481,7 +479,10 @@ def peak_start(system: AbstractSystem, branch, measure: str = "rms", hb=None, **
     hb = branch.hb if hb is None else hb
     n = int(branch.n_points)
     vals = np.array(
-        [float(response(system, hb, *branch_unknowns(system, branch, i, hb), measure, **response_kwargs)) for i in range(n)]
+        [
+            float(response(system, hb, *branch_unknowns(system, branch, i, hb), measure, **response_kwargs))
+            for i in range(n)
+        ]
     )
     i = int(np.nanargmax(vals))
     x, w = branch_unknowns(system, branch, i, hb)
@@ -731,7 +732,9 @@ def sensitivity_report(
             if not bool(pt.converged):
                 summary["responses"][tag] = {"error": "defining system did not converge", "omega_start": float(w0)}
                 continue
-            fn = lambda s, x0=x0, w0=w0, kind=kind, test=test: bifurcation_point(s, hb, x0, w0, kind, m0, test=test, **rk)
+            fn = lambda s, x0=x0, w0=w0, kind=kind, test=test: bifurcation_point(
+                s, hb, x0, w0, kind, m0, test=test, **rk
+            )
             record(f"{tag}_omega", lambda s, fn=fn: fn(s).omega)
             record(f"{tag}_{m0}", lambda s, fn=fn: fn(s).value)
     return rows, summary

@@ -50,19 +50,38 @@ def add_parser(subparsers) -> None:
         help="optax design of bounded parameters against the peak response over a band",
         description=__doc__.split("\n\n")[0],
     )
-    p.add_argument("config", metavar="CONFIG", help="TOML config with a [design] table, or a preset name "
-                   "(then give --parameters, --lower, --upper, --band)")
+    p.add_argument(
+        "config",
+        metavar="CONFIG",
+        help="TOML config with a [design] table, or a preset name (then give --parameters, --lower, --upper, --band)",
+    )
     add_out_argument(p)
     p.add_argument("--parameters", nargs="+", default=None, help="scalar model leaves to design (design.parameters)")
     p.add_argument("--lower", type=float, nargs="+", default=None, help="lower bounds (design.lower)")
     p.add_argument("--upper", type=float, nargs="+", default=None, help="upper bounds (design.upper)")
-    p.add_argument("--band", type=float, nargs=2, default=None, metavar=("OMEGA_MIN", "OMEGA_MAX"),
-                   help="dimensionless frequency band of the peak (design.band)")
-    p.add_argument("--penalty", type=float, nargs="+", default=None,
-                   help="linear cost per unit of each parameter (design.penalty; default 0)")
+    p.add_argument(
+        "--band",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("OMEGA_MIN", "OMEGA_MAX"),
+        help="dimensionless frequency band of the peak (design.band)",
+    )
+    p.add_argument(
+        "--penalty",
+        type=float,
+        nargs="+",
+        default=None,
+        help="linear cost per unit of each parameter (design.penalty; default 0)",
+    )
     p.add_argument("--steps", type=int, default=None, help="optimiser iterations (design.steps; default 20)")
-    p.add_argument("--learning-rate", dest="learning_rate", type=float, default=None,
-                   help="adam step in the unconstrained coordinates (design.learning_rate; default 0.2)")
+    p.add_argument(
+        "--learning-rate",
+        dest="learning_rate",
+        type=float,
+        default=None,
+        help="adam step in the unconstrained coordinates (design.learning_rate; default 0.2)",
+    )
     p.add_argument("--harmonics", type=int, default=None, help="harmonics R (design.harmonics; default 8)")
     add_quiet_argument(p)
     p.set_defaults(func=run)
@@ -116,9 +135,13 @@ def settings(args, design: dict) -> dict:
     n = len(s["parameters"])
     for k in ("lower", "upper") + (("penalty",) if s["penalty"] is not None else ()):
         if len(s[k]) != n:
-            raise ValueError(f"--{k} / config key 'design.{k}' has {len(s[k])} values; expected {n} (one per parameter)")
+            raise ValueError(
+                f"--{k} / config key 'design.{k}' has {len(s[k])} values; expected {n} (one per parameter)"
+            )
     if not (len(s["band"]) == 2 and 0 < s["band"][0] < s["band"][1]):
-        raise ValueError(f"--band / config key 'design.band' got {s['band']}; expected [omega_min, omega_max], 0 < min < max")
+        raise ValueError(
+            f"--band / config key 'design.band' got {s['band']}; expected [omega_min, omega_max], 0 < min < max"
+        )
     if s["steps"] < 1:
         raise ValueError(f"--steps / config key 'design.steps' got {s['steps']}; expected >= 1")
     return s
@@ -179,8 +202,15 @@ def run(args) -> int:
     obj = band_peak_objective(*s["band"], measure=s["measure"], harmonics=s["harmonics"], branch_range=rng)
     t0 = time.perf_counter()
     res = optimise_design(
-        obj, system, where, s["lower"], s["upper"], steps=s["steps"], penalty=lambda p: jnp.dot(weights, p),
-        optimiser=optax.adam(s["learning_rate"]), names=s["parameters"],
+        obj,
+        system,
+        where,
+        s["lower"],
+        s["upper"],
+        steps=s["steps"],
+        penalty=lambda p: jnp.dot(weights, p),
+        optimiser=optax.adam(s["learning_rate"]),
+        names=s["parameters"],
     )
     seconds = time.perf_counter() - t0
     write_csv(out / "history.csv", res.history)
@@ -200,6 +230,8 @@ def run(args) -> int:
     }
     write_json(out / "optimum.json", record)
     if not args.quiet:
-        print(f"optimize: {record['optimum']} objective {res.initial_value:.5g} -> {res.value:.5g} ({res.message})",
-              file=sys.stderr)
+        print(
+            f"optimize: {record['optimum']} objective {res.initial_value:.5g} -> {res.value:.5g} ({res.message})",
+            file=sys.stderr,
+        )
     return 0 if np.isfinite(res.value) else 1

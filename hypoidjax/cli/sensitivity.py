@@ -30,15 +30,26 @@ def add_parser(subparsers) -> None:
     )
     add_config_argument(p)
     add_out_argument(p)
-    p.add_argument("--at", type=float, nargs="*", default=[], metavar="OMEGA",
-                   help="dimensionless frequencies Ω of fixed-frequency responses (default none)")
+    p.add_argument(
+        "--at",
+        type=float,
+        nargs="*",
+        default=[],
+        metavar="OMEGA",
+        help="dimensionless frequencies Ω of fixed-frequency responses (default none)",
+    )
     p.add_argument("--omega-min", type=float, default=None, help="branch start Ω for peak/fold/PD sensitivities")
     p.add_argument("--omega-max", type=float, default=None, help="branch end Ω")
     p.add_argument("--harmonics", type=int, default=12, help="harmonics R of the harmonic balance (default 12)")
-    p.add_argument("--measures", default="rms", help="comma-separated measures: rms, mean, max, min, ptp, amplitude "
-                   "(default rms; the first is used for the branch responses)")
-    p.add_argument("--kinds", default="peak,fold,period-doubling",
-                   help="branch responses (default peak,fold,period-doubling)")
+    p.add_argument(
+        "--measures",
+        default="rms",
+        help="comma-separated measures: rms, mean, max, min, ptp, amplitude "
+        "(default rms; the first is used for the branch responses)",
+    )
+    p.add_argument(
+        "--kinds", default="peak,fold,period-doubling", help="branch responses (default peak,fold,period-doubling)"
+    )
     p.add_argument("--top", type=int, default=15, help="parameters shown in the bar chart (default 15)")
     add_quiet_argument(p)
     p.set_defaults(func=run)
@@ -50,7 +61,9 @@ def _check(args):
     measures = tuple(m.strip() for m in args.measures.split(",") if m.strip())
     bad = [m for m in measures if m not in MEASURES]
     if bad or not measures:
-        raise ValueError(f"--measures got {args.measures!r}; expected a comma-separated subset of {', '.join(MEASURES)}")
+        raise ValueError(
+            f"--measures got {args.measures!r}; expected a comma-separated subset of {', '.join(MEASURES)}"
+        )
     kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
     bad = [k for k in kinds if k not in ("peak", *BIFURCATION_KINDS)]
     if bad:
@@ -106,7 +119,12 @@ def run(args) -> int:
     t0 = time.perf_counter()
     say = (lambda msg: None) if args.quiet else (lambda msg: progress.stream.write(f"sensitivity: {msg}\n"))
     rows, summary = sensitivity_report(
-        system, at=tuple(args.at), omega_range=rng, harmonics=args.harmonics, measures=measures, kinds=kinds,
+        system,
+        at=tuple(args.at),
+        omega_range=rng,
+        harmonics=args.harmonics,
+        measures=measures,
+        kinds=kinds,
         progress=say,
     )
     write_csv(out / "sensitivities.csv", rows, COLUMNS)
@@ -125,5 +143,7 @@ def run(args) -> int:
     write_json(out / "run.json", record)
     failed = [k for k, v in summary["responses"].items() if "error" in v]
     if not args.quiet:
-        print(f"sensitivity: {len(rows)} rows in {out / 'sensitivities.csv'}" + (f"; failed: {failed}" if failed else ""))
+        print(
+            f"sensitivity: {len(rows)} rows in {out / 'sensitivities.csv'}" + (f"; failed: {failed}" if failed else "")
+        )
     return 1 if failed else 0
