@@ -389,6 +389,7 @@ class BadLoad(AbstractSystem):
         return self.base.reference_state()
 
 
+@pytest.mark.slow
 def test_system_multipliers_match_the_system_without_the_rigid_mode(hbs):
     full, _ = hbs
     system = driveline()
