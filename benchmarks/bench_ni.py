@@ -155,11 +155,14 @@ def main():
     if args.ics > len(y0s):
         raise SystemExit(f"--ics at most {len(y0s)}")
     n_pts = args.omegas * args.ics
-    w_first, c_first, _ = _timed(lambda: hj.bifurcation_diagram(pair, omegas, y0s, fast).rms)
-    w_bat, c_bat, res = _timed(lambda: hj.bifurcation_diagram(pair, omegas, y0s, fast))
+    # The diagram runs once, end to end; its compile time is that of the same call on 2 Ω
+    # (the same program at another batch size), and the run time the difference.
+    w_comp, c_comp, _ = _timed(lambda: hj.bifurcation_diagram(pair, omegas[:2], y0s, fast).rms)
+    w_first, c_first, res = _timed(lambda: hj.bifurcation_diagram(pair, omegas, y0s, fast))
+    w_bat, c_bat = w_first - w_comp, c_first - c_comp
     print(
-        f"ours batched diagram {args.omegas} Ω x {args.ics} states x {periods} periods: first call (compile + run) "
-        f"{w_first:.1f} s, run {w_bat:.1f} s wall, {c_bat:.1f} s cpu; all ok: {bool(np.all(res.ok))}"
+        f"ours batched diagram {args.omegas} Ω x {args.ics} states x {periods} periods, end to end "
+        f"{w_first:.1f} s wall, {c_first:.1f} s cpu (compile about {w_comp:.1f} s wall); all ok: {bool(np.all(res.ok))}"
     )
     per = np.asarray(res.period)
     print(f"  periods found: {dict(zip(*np.unique(per, return_counts=True)))} (0 = aperiodic)")
