@@ -82,7 +82,7 @@ def main():
     kw = dict(harmonics=8, max_points=120, stability=False)
     members_c = [B.unstack(st_c, i) for i in range(bc)]
     t_bc = best_of(lambda: B.batched_continuation(st_c, 1.2, 2.4, **kw).rms, 1)
-    t_lc = best_of(lambda: [hj.continuation(m, 1.2, 2.4, **kw).rms for m in members_c], 1)
+    t_lc = best_of(lambda: [hj.continuation(m, 1.2, 2.4, locate=False, **kw).rms for m in members_c], 1)
     print(
         f"continuation over {bc} parameter sets (R = 8, Ω 1.2-2.4): batched {t_bc:6.2f} s, loop {t_lc:6.2f} s, "
         f"loop/batched {t_lc / t_bc:5.2f}x"

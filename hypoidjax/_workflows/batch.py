@@ -97,10 +97,15 @@ def batched_continuation(stacked: AbstractSystem, omega_min: float, omega_max: f
     """[`hypoidjax.continuation`][] of every member of `stacked`, as one compiled loop.
 
     Keyword arguments are those of `continuation` (shared by all members; `throw` must stay
-    off). **Returns** a batched [`hypoidjax.Branch`][]: `unstack(branches, i)` is member i.
+    off). The bifurcations are not located (``locate=False``: locating is a per-branch
+    refinement after the loop); locate them per member if needed. **Returns** a batched
+    [`hypoidjax.Branch`][]: `unstack(branches, i)` is member i.
     """
     if kwargs.get("throw"):
         raise ValueError("`batched_continuation(throw=True)`: read each member's `result` instead")
+    if kwargs.get("locate"):
+        raise ValueError("`batched_continuation(locate=True)`: locate the points of each member separately")
+    kwargs = {**kwargs, "locate": False}
     return eqx.filter_vmap(lambda s: continuation(s, omega_min, omega_max, **kwargs))(stacked)
 
 

@@ -290,7 +290,7 @@ def band_peak_objective(
     end lies where the linear start guess does not converge.
     The returned `start` is the peak solution (the next call's refinement starts there).
     """
-    kw = {"stability": False, **continuation_kwargs}
+    kw = {"stability": False, "locate": False, **continuation_kwargs}
 
     def objective(system: AbstractSystem, start=None) -> Evaluation:
         sc = nondifferentiable(system)
