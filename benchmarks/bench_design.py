@@ -68,7 +68,7 @@ def main():
     stacked = B.parameter_grid(system, lambda s: (s.zeta, s.Tp), grid)
     hb8 = hj.HarmonicBalance(8)
     batched = eqx.filter_jit(lambda st: B.batched_solve_hbm(st, omega, hb8).coeffs)
-    single = eqx.filter_jit(lambda s: hj.solve_hbm(s, omega, hb8).coeffs)
+    single = eqx.filter_jit(lambda s: hj.solve_hbm(s, omega, hb8, damped_fallback=False).coeffs)
     members = [B.unstack(stacked, i) for i in range(b)]
     t_b = best_of(lambda: batched(stacked), args.repeats)
     t_l = best_of(lambda: [single(m) for m in members], args.repeats)

@@ -27,7 +27,7 @@ def test_parameter_grid_sets_each_member(stacked):
 def test_batched_solve_hbm_matches_loop(stacked):
     hb = hj.HarmonicBalance(4)
     sol = B.batched_solve_hbm(stacked, 1.5, hb)
-    ref = B.looped(hj.solve_hbm, stacked, 1.5, hb)
+    ref = B.looped(hj.solve_hbm, stacked, 1.5, hb, damped_fallback=False)
     assert np.all(np.asarray(sol.converged))
     for i, r in enumerate(ref):
         np.testing.assert_allclose(np.asarray(sol.coeffs[i]), np.asarray(r.coeffs), rtol=1e-12, atol=1e-12)
@@ -40,7 +40,7 @@ def test_batched_continuation_matches_loop(stacked):
     kw = dict(harmonics=4, max_points=80, stability=False)
     br = B.batched_continuation(stacked, 1.2, 2.0, **kw)
     for i in range(3):
-        ref = hj.continuation(B.unstack(stacked, i), 1.2, 2.0, **kw)
+        ref = hj.continuation(B.unstack(stacked, i), 1.2, 2.0, locate=False, **kw)
         n = int(ref.n_points)
         assert int(br.n_points[i]) == n and ref.ok
         np.testing.assert_allclose(np.asarray(br.omega[i])[:n], np.asarray(ref.omega)[:n], rtol=1e-11, atol=1e-12)

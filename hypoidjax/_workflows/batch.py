@@ -82,8 +82,12 @@ def batched_solve_hbm(stacked: AbstractSystem, omega, hb, coeffs0=None, **kwargs
     """[`hypoidjax.solve_hbm`][] for every member of `stacked` at the same Ω, in one call.
 
     `coeffs0` is ``None``, one start shared by all, or one per member (leading batch axis).
-    **Returns** a batched [`hypoidjax.HBMSolution`][].
+    The Levenberg-Marquardt fallback is off unless ``damped_fallback=True`` is passed: under
+    `vmap` its `lax.cond` becomes a select, so every member would pay for the fallback solve.
+    Unconverged members say so in their `result`. **Returns** a batched
+    [`hypoidjax.HBMSolution`][].
     """
+    kwargs = {"damped_fallback": False, **kwargs}
     b = batch_size(stacked)
     if coeffs0 is None:
         return eqx.filter_vmap(lambda s: solve_hbm(s, omega, hb, **kwargs))(stacked)
