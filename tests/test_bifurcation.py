@@ -204,4 +204,4 @@ def test_baseline_period_doubling_points_against_shooting():
     for _ in range(6):
         w2 = w1 - g1 * (w1 - w0) / (g1 - g0)
         w0, g0, w1, g1 = w1, g1, w2, test_fn(w2)
-    assert abs(w1 - w_hbm) < 5e-4
+    assert abs(w1 - w_hbm) < 5e-5  # measured 4e-6 (R = 16 truncation)
