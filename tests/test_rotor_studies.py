@@ -56,8 +56,8 @@ def test_backlash_bearing_quick(backlash_bearing):
     assert s["softening"]
     assert s["sweep_up_jump"]["ratio"] > 1.4 and s["sweep_down_jump"]["ratio"] < 0.7
     assert s["sweep_hysteresis_ratio"] > 1.3
-    step = 1.2 * (hi - lo) / 8  # the quick NI grid spacing, bounded above
-    assert abs(s["sweep_up_jump"]["hz"] - hi) < step and abs(s["sweep_down_jump"]["hz"] - lo) < step
+    half = 0.5 * (1.1 * hi - 0.9 * lo) / 8  # half the quick NI grid spacing
+    assert abs(s["sweep_up_jump"]["hz"] - hi) <= half and abs(s["sweep_down_jump"]["hz"] - lo) <= half
     assert s["max_relative_tv_vs_ti_sweep_up"] < 0.05
     rows = read_csv(out / "ni_sweeps.csv")
     assert {r["sweep"] for r in rows} >= {"up_ti", "down_ti", "up_tv", "tv_no_backlash"}
