@@ -1,0 +1,87 @@
+"""The coupled driveline (rotor + housing + propeller shaft) against the 14-DOF rotor and NI, in one run.
+
+1. The condensed-HBM branch (continuation with Floquet) over a mesh-frequency band of
+   (a) the 14-DOF Table 6.1 rotor and (b) the same rotor with the identified housing
+   (10 modes) and the Craig-Bampton propeller shaft (12 DOF): 36 DOF. Compile and solve
+   seconds from `timed_continuation`, ms per branch point, ratio (b)/(a).
+2. NI on the coupled driveline at a sample of the branch's frequencies (Dopri8,
+   rtol = atol = 1e-9, `--transient` + 2 recorded mesh periods from the static state): seconds
+   per point, ratio to the branch's time per point and the extrapolated whole-branch ratio.
+
+    python benchmarks/bench_driveline.py [--harmonics 6] [--ni-points 3] [--transient 200]
+"""
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import hypoidjax as hj
+from hypoidjax._systems import driveline_presets as dp
+
+
+def branch(system, lo_hz, hi_hz, R):
+    br, t = hj.timed_continuation(
+        system,
+        float(system.hz_to_omega(lo_hz)),
+        float(system.hz_to_omega(hi_hz)),
+        harmonics=R,
+        formulation="condensed",
+        max_points=600,
+    )
+    return br, t
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--harmonics", type=int, default=6)
+    ap.add_argument("--ni-points", type=int, default=3)
+    ap.add_argument("--transient", type=int, default=200)
+    ap.add_argument("--band", type=float, nargs=2, default=(50.0, 500.0))
+    a = ap.parse_args()
+    rotor = dp.table_6_1_rotor()
+    h, seats = dp.identified_housing(10)
+    full = dp.attach_propshaft(dp.attach_housing(rotor, h, seats), *dp.table_7_1_shaft_parts())
+    print(f"devices: {jax.devices()}; R = {a.harmonics}; band {a.band[0]:.0f}-{a.band[1]:.0f} Hz")
+    res = {}
+    for name, sys_ in (("14-DOF rotor", rotor), (f"coupled driveline ({full.ndof} DOF)", full)):
+        br, t = branch(sys_, *a.band, a.harmonics)
+        n = len(br)
+        res[name] = (br, t, n)
+        print(
+            f"{name:28s} points {n:4d}  ok {br.ok}  compile {t['compile_s']:7.2f} s  solve {t['solve_s']:7.2f} s  "
+            f"{1e3 * t['solve_s'] / n:7.2f} ms/point"
+        )
+    (br_r, t_r, n_r), (br_f, t_f, n_f) = res.values()
+    print(f"coupled / rotor: solve {t_f['solve_s'] / t_r['solve_s']:.2f}x, per point "
+          f"{(t_f['solve_s'] / n_f) / (t_r['solve_s'] / n_r):.2f}x (target < 5x)")  # fmt: skip
+
+    omegas = np.asarray(br_f.omega)[np.linspace(0, n_f - 1, a.ni_points).astype(int)]
+    run = jax.jit(
+        jax.vmap(
+            lambda w: (
+                hj.steady_state(
+                    full, w, n_transient=a.transient, n_record=2, samples_per_period=32, rtol=1e-9, atol=1e-9
+                ).y_final
+            )
+        )
+    )
+    w = jnp.asarray(omegas)
+    t0 = time.perf_counter()
+    jax.block_until_ready(run(w))
+    t_first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    jax.block_until_ready(run(w))
+    t_one = (time.perf_counter() - t0) / len(omegas)
+    per_point_hbm = t_f["solve_s"] / n_f
+    print(
+        f"NI ({a.transient}+2 periods, {len(omegas)} points): first call {t_first:.2f} s, warm {t_one:.2f} s/point; "
+        f"NI / HBM per point {t_one / per_point_hbm:.0f}x; NI sweep over the {n_f} branch points "
+        f"≈ {t_one * n_f:.0f} s vs branch {t_f['solve_s']:.2f} s: {t_one * n_f / t_f['solve_s']:.0f}x (target ≥ 1000x)"
+    )
+
+
+if __name__ == "__main__":
+    main()
