@@ -31,6 +31,8 @@ from . import (
     ch6_housing_identification,
     ch7_propshaft_coupling,
     ch7_propshaft_modes,
+    design_damping,
+    sensitivity_ch3,
 )
 
 
@@ -54,6 +56,8 @@ STUDIES: tuple[ModuleType, ...] = (
     ch6_external_excitation,
     ch7_propshaft_modes,
     ch7_propshaft_coupling,
+    sensitivity_ch3,
+    design_damping,
 )
 
 
