@@ -264,6 +264,10 @@ def _rk8_step(field, t, y, k1, h):
     return y + h * (jnp.asarray(_RK_B) @ ks)
 
 
+#: Crossings located within one grid step at most (then the step is taken as it is).
+_MAX_LOCATES = 8
+
+
 def _hermite_root(g0, d0, g1, d1, n_iter: int = 3):
     """Root θ in [0, 1] of the cubic Hermite interpolant of ``g`` (values `g0`, `g1`, slopes
     `d0`, `d1` per unit θ) that changes sign on [0, 1]: secant start, safeguarded Newton."""
@@ -313,7 +317,7 @@ def _switch_record(system, omega, y0, n_transient, options):
         return g, dg
 
     def iterate(state):
-        k, t, y, mode, s, j, target, n_iter, result = state
+        k, t, y, mode, s, j, target, tries, n_iter, result = state
         t_next = (k + 1) * h
         hh = t_next - t
         s_eval = jnp.where(mode == 0, hh, s)
@@ -326,7 +330,9 @@ def _switch_record(system, omega, y0, n_transient, options):
         crossed = (g0 >= 0) != (ge >= 0)
         theta = jnp.where(crossed, _hermite_root(g0, hh * d0, ge, hh * de), jnp.inf)
         j_first = jnp.argmin(theta)
-        cross = (mode == 0) & jnp.any(crossed)
+        # A lane that located _MAX_LOCATES crossings without reaching the grid point (a
+        # trajectory chattering at a surface) takes the plain step: every lane progresses.
+        cross = (mode == 0) & jnp.any(crossed) & (tries < _MAX_LOCATES)
         gap = 1e-7 * jnp.abs(ge[j_first] - g0[j_first])
         # Locating mode: Newton on the step length, or (last one) land and cross.
         newton = jnp.clip(s - (ge[j] - target) / jnp.where(de[j] != 0, de[j], 1.0), 0.0, hh)
@@ -351,7 +357,8 @@ def _switch_record(system, omega, y0, n_transient, options):
         ok = jnp.all(jnp.isfinite(y_new))
         result = dfx.RESULTS.where(ok, result, dfx.RESULTS.nonfinite)
         y_new = jnp.where(ok, y_new, y)
-        return k_new, t_new, y_new, mode_new, s_new, j_new, target_new, n_iter + 1, result
+        tries_new = jnp.where(arrive, 0, tries + cross)
+        return k_new, t_new, y_new, mode_new, s_new, j_new, target_new, tries_new, n_iter + 1, result
 
     def advance(state, k_target):
         def going(st):
@@ -368,7 +375,7 @@ def _switch_record(system, omega, y0, n_transient, options):
     # vmap wait for each other only at the sample times); the last state is the end state.
     zero = jnp.zeros((), float)
     i0 = jnp.asarray(0)
-    state = (i0, zero, y0, i0, zero, i0, zero, i0, dfx.RESULTS.successful)
+    state = (i0, zero, y0, i0, zero, i0, zero, i0, i0, dfx.RESULTS.successful)
     targets = k_rec + jnp.arange(n_samples + 1) * per_sample
     (k, _, y_end, *_, n_iter, result), ys = jax.lax.scan(sample, state, targets)
     result = dfx.RESULTS.where((k >= k_end) | (result != dfx.RESULTS.successful), result, dfx.RESULTS.max_steps_reached)
