@@ -117,6 +117,7 @@ def _mean_mesh_force(rotor, q):
     return jnp.mean(jax.vmap(lambda ti: rotor.observables(ti, q, jnp.zeros(14), 1.0)["mesh_force"])(t))
 
 
+@pytest.mark.slow
 def test_static_equilibrium_carries_the_torque(light, heavy_tv):
     for rotor in (light, heavy_tv):
         q = rotor.reference_state()
@@ -145,6 +146,7 @@ def test_bearing_calibration_reproduces_fig_5_6_band():
     np.testing.assert_allclose([k.min(), k.max()], [2510e6, 2550e6], rtol=2e-3)
 
 
+@pytest.mark.slow
 def test_no_contact_loss_hbm_equals_linear_receptance(light):
     rotor = hj.table_5_1_rotor(load="light", engine_torque=400.0)  # TI mesh, heavy load: never leaves contact
     hb = HB
@@ -266,6 +268,7 @@ def impacting_solution(light):
     return w, sol
 
 
+@pytest.mark.slow
 def test_autodiff_jacobian_against_finite_differences(light, impacting_solution):
     w, sol = impacting_solution
     r, jx, jw = HB.linearise(light, sol.coeffs, w)
