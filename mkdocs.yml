@@ -21,6 +21,7 @@ nav:
   - Components: components.md
   - Studies: studies.md
   - Contact data format: contact_data_format.md
+  - Distributed runs: distributed.md
   - Tutorials: []  # filled from notebooks/ by docs/hooks/notebooks_nav.py
   - API reference:
       - api/index.md

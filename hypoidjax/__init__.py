@@ -169,6 +169,7 @@ from ._solvers.observables import (
 )
 from ._components.housing_component import (
     HousingComponent as HousingComponent,
+    FixedHousingExcitation as FixedHousingExcitation,
     HousingExcitation as HousingExcitation,
     HousingMount as HousingMount,
     housing_acceleration_harmonics as housing_acceleration_harmonics,
