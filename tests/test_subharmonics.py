@@ -117,7 +117,11 @@ def test_switched_branch_stable_points_match_ni(baseline, period2):
     d = period2.to_numpy()
     # The stable windows of the period-2 branch are narrow (0.949-0.990, 1.250-1.350 and
     # 1.747-1.805 at R = 8 with the switch-splitting Floquet), so keep 0.015 from their ends.
-    pts = _spread(_robust_stable(d, 0.015), d["omega"], 3)
+    # Near the period doublings of the period-1 branch (where the period-2 branch is born) the
+    # period-2 content vanishes and NI cannot tell the motion from period 1: keep genuine ones.
+    stable = _robust_stable(d, 0.015)
+    stable = stable[subharmonic_content(d["coeffs"][stable], 2) > 0.05]
+    pts = _spread(stable, d["omega"], 3)
     assert len(pts) >= 2
     res = _ni_check(baseline, period2.up.hb, d, pts, 2)
     assert np.all(res[:, 2] == 2), res
