@@ -59,8 +59,10 @@ def main():
     b, cold = timed(lambda: branch(cond)())
     warm = best(lambda: branch(cond)().omega, args.repeats)
     n = len(b)
-    print(f"rotor condensed R={r}: {n} points, {b.result_message()}, folds (Hz) "
-          f"{[round(float(rotor.omega_to_hz(w)), 1) for w in b.turning_points()]}")
+    print(
+        f"rotor condensed R={r}: {n} points, {b.result_message()}, folds (Hz) "
+        f"{[round(float(rotor.omega_to_hz(w)), 1) for w in b.turning_points()]}"
+    )
     print(f"  cold {cold:.2f} s, warm {warm:.3f} s ({1e3 * warm / n:.2f} ms/point)")
 
     pair = hj.preset("ch3-baseline")
@@ -69,10 +71,14 @@ def main():
     pair_warm = best(run_pair, args.repeats)
     pb = hj.continuation(pair, 0.2, 2.5, harmonics=r)
     npair = len(pb)
-    print(f"(a) pair R={r}: {npair} points, cold {pair_cold:.2f} s, warm {pair_warm:.3f} s "
-          f"({1e3 * pair_warm / npair:.2f} ms/point)")
-    print(f"    rotor/pair warm: {warm / pair_warm:.1f}x per branch, "
-          f"{(warm / n) / (pair_warm / npair):.1f}x per point; cold {cold / pair_cold:.1f}x")
+    print(
+        f"(a) pair R={r}: {npair} points, cold {pair_cold:.2f} s, warm {pair_warm:.3f} s "
+        f"({1e3 * pair_warm / npair:.2f} ms/point)"
+    )
+    print(
+        f"    rotor/pair warm: {warm / pair_warm:.1f}x per branch, "
+        f"{(warm / n) / (pair_warm / npair):.1f}x per point; cold {cold / pair_cold:.1f}x"
+    )
 
     k = args.full_points
     full = HarmonicBalance(r)
@@ -82,9 +88,11 @@ def main():
     cond_warm_k = best(lambda: branch(cond, k)().omega, args.repeats)
     bf, bk = branch(full, k)(), branch(cond, k)()
     same = float(np.max(np.abs(np.asarray(bf.omega) - np.asarray(bk.omega))))
-    print(f"(b) full 14-DOF HBM, first {k} points: warm {full_warm:.3f} s vs condensed {cond_warm_k:.3f} s "
-          f"-> condensed {full_warm / cond_warm_k:.1f}x faster (cold {full_cold:.1f} s vs {cond_k_cold:.1f} s; "
-          f"max |ΔΩ| of the points {same:.1e})")
+    print(
+        f"(b) full 14-DOF HBM, first {k} points: warm {full_warm:.3f} s vs condensed {cond_warm_k:.3f} s "
+        f"-> condensed {full_warm / cond_warm_k:.1f}x faster (cold {full_cold:.1f} s vs {cond_k_cold:.1f} s; "
+        f"max |ΔΩ| of the points {same:.1e})"
+    )
 
     d = b.to_numpy()
     pick = np.linspace(0, n - 1, args.ni_points + 2).astype(int)[1:-1]
@@ -93,8 +101,10 @@ def main():
     _, ni_cold = timed(lambda: ni(d["omega"][pick[0]]))
     per = [timed(lambda: ni(d["omega"][i]))[1] for i in pick]
     ni_sweep = float(np.mean(per)) * n
-    print(f"(c) NI at {[round(float(rotor.omega_to_hz(d['omega'][i])), 1) for i in pick]} Hz: "
-          f"{np.mean(per):.2f} s/point warm (first {ni_cold:.1f} s) -> {n} points {ni_sweep:.0f} s")
+    print(
+        f"(c) NI at {[round(float(rotor.omega_to_hz(d['omega'][i])), 1) for i in pick]} Hz: "
+        f"{np.mean(per):.2f} s/point warm (first {ni_cold:.1f} s) -> {n} points {ni_sweep:.0f} s"
+    )
     print(f"    NI sweep / condensed branch (warm): {ni_sweep / warm:.0f}x")
     print("targets: condensed <= 3x pair; >= 10x faster than full; >= 1000x faster than NI")
 

@@ -8,6 +8,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 # Components (chapters 5-7)
+from ._cache import cache_status as cache_status, enable_compilation_cache as enable_compilation_cache
 from ._components.beam import (
     BeamModel as BeamModel,
     BeamSection as BeamSection,
@@ -20,6 +21,14 @@ from ._components.bearing import (
     RollingBearing as RollingBearing,
     iso_line_contact_constant as iso_line_contact_constant,
     table_bearing as table_bearing,
+)
+
+# Composition layer and the geared rotor (chapter 5)
+from ._components.bodies import (
+    Inertia as Inertia,
+    LinearElement as LinearElement,
+    RigidBody as RigidBody,
+    TorsionalShaft as TorsionalShaft,
 )
 from ._components.craig_bampton import (
     CraigBamptonModel as CraigBamptonModel,
@@ -36,7 +45,18 @@ from ._components.housing import (
     table_6_2_example as table_6_2_example,
     table_6_2_matrices as table_6_2_matrices,
 )
+from ._components.housing_component import (
+    FixedHousingExcitation as FixedHousingExcitation,
+    HousingComponent as HousingComponent,
+    HousingExcitation as HousingExcitation,
+    HousingMount as HousingMount,
+    housing_acceleration_harmonics as housing_acceleration_harmonics,
+    housing_accelerations as housing_accelerations,
+    housing_displacements as housing_displacements,
+    modal_substructure as modal_substructure,
+)
 from ._components.mesh import MeshFlank as MeshFlank, MeshModel as MeshModel
+from ._components.mesh_component import MeshComponent as MeshComponent
 from ._components.mesh_synthesis import (
     ContactData as ContactData,
     MeshFrames as MeshFrames,
@@ -66,9 +86,15 @@ from ._components.propshaft import (
     shaft_interface_to_pinion as shaft_interface_to_pinion,
     table_7_1_propshaft as table_7_1_propshaft,
 )
+from ._components.propshaft_component import JointComponent as JointComponent, PropshaftComponent as PropshaftComponent
 from ._components.shaft import (
     ShaftBearingAssembly as ShaftBearingAssembly,
     shaft_assembly_example as shaft_assembly_example,
+)
+from ._components.supports import (
+    Support as Support,
+    TimeVaryingSupport as TimeVaryingSupport,
+    support_from_assembly as support_from_assembly,
 )
 from ._fourier import FourierSeries as FourierSeries, fit_samples as fit_samples
 from ._results import RESULTS as RESULTS, result_message as result_message
@@ -93,6 +119,9 @@ from ._solvers.bifurcation import (
     locate_bifurcation as locate_bifurcation,
     period_doubling_system as period_doubling_system,
 )
+from ._solvers.condensed import (
+    CondensedHarmonicBalance as CondensedHarmonicBalance,
+)
 from ._solvers.continuation import (
     BIFURCATION_LABELS as BIFURCATION_LABELS,
     Branch as Branch,
@@ -100,16 +129,12 @@ from ._solvers.continuation import (
     continuation as continuation,
     timed_continuation as timed_continuation,
 )
-from ._cache import cache_status as cache_status, enable_compilation_cache as enable_compilation_cache
 from ._solvers.floquet import (
     FloquetSolution as FloquetSolution,
     floquet as floquet,
     flow_monodromy as flow_monodromy,
     monodromy as monodromy,
     system_multipliers as system_multipliers,
-)
-from ._solvers.condensed import (
-    CondensedHarmonicBalance as CondensedHarmonicBalance,
 )
 from ._solvers.hbm import (
     HarmonicBalance as HarmonicBalance,
@@ -125,32 +150,17 @@ from ._solvers.integrate import (
     lyapunov_exponent as lyapunov_exponent,
     steady_state as steady_state,
 )
+from ._solvers.observables import (
+    branch_statistics as branch_statistics,
+    observable_statistics as observable_statistics,
+    record_statistics as record_statistics,
+)
 from ._system import (
     AbstractSystem as AbstractSystem,
-    LinearStructure as LinearStructure,
     Duffing as Duffing,
+    LinearStructure as LinearStructure,
     LinearSystem as LinearSystem,
     Mathieu as Mathieu,
-)
-from ._systems.builders import reduce_to_torsional as reduce_to_torsional
-from ._systems.torsional import (
-    DimensionalScales as DimensionalScales,
-    TorsionalGearPair as TorsionalGearPair,
-    backlash as backlash,
-)
-
-# Composition layer and the geared rotor (chapter 5)
-from ._components.bodies import (
-    Inertia as Inertia,
-    LinearElement as LinearElement,
-    RigidBody as RigidBody,
-    TorsionalShaft as TorsionalShaft,
-)
-from ._components.mesh_component import MeshComponent as MeshComponent
-from ._components.supports import (
-    Support as Support,
-    TimeVaryingSupport as TimeVaryingSupport,
-    support_from_assembly as support_from_assembly,
 )
 from ._systems.assembly import (
     AbstractComponent as AbstractComponent,
@@ -160,24 +170,7 @@ from ._systems.assembly import (
     Assembly as Assembly,
     Scaling as Scaling,
 )
-from ._systems.geared_rotor import GearedRotor as GearedRotor, linear_modes as linear_modes
-from ._systems.rotor_presets import rotor_from_config as rotor_from_config, table_5_1_rotor as table_5_1_rotor
-from ._solvers.observables import (
-    branch_statistics as branch_statistics,
-    observable_statistics as observable_statistics,
-    record_statistics as record_statistics,
-)
-from ._components.housing_component import (
-    HousingComponent as HousingComponent,
-    FixedHousingExcitation as FixedHousingExcitation,
-    HousingExcitation as HousingExcitation,
-    HousingMount as HousingMount,
-    housing_acceleration_harmonics as housing_acceleration_harmonics,
-    housing_accelerations as housing_accelerations,
-    housing_displacements as housing_displacements,
-    modal_substructure as modal_substructure,
-)
-from ._components.propshaft_component import JointComponent as JointComponent, PropshaftComponent as PropshaftComponent
+from ._systems.builders import reduce_to_torsional as reduce_to_torsional
 from ._systems.driveline_presets import (
     attach_excitation as attach_excitation,
     attach_housing as attach_housing,
@@ -187,28 +180,12 @@ from ._systems.driveline_presets import (
     table_6_2_housing as table_6_2_housing,
     table_7_1_shaft_parts as table_7_1_shaft_parts,
 )
-
-# Sub-harmonics, existence maps, sweeps
-from ._workflows.existence import (
-    existence_map as existence_map,
-    existence_point as existence_point,
-    period2_branches as period2_branches,
-)
-from ._workflows.subharmonics import (
-    SubharmonicBranch as SubharmonicBranch,
-    branch_from_state as branch_from_state,
-    embed_coeffs as embed_coeffs,
-    period_doubling_points as period_doubling_points,
-    subharmonic_content as subharmonic_content,
-    switch_at_period_doubling as switch_at_period_doubling,
-    unstable_ranges as unstable_ranges,
-)
-from ._workflows.sweeps import (
-    SweepResult as SweepResult,
-    bifurcation_diagram as bifurcation_diagram,
-    class_changes as class_changes,
-    frequency_grid as frequency_grid,
-    sequential_sweep as sequential_sweep,
+from ._systems.geared_rotor import GearedRotor as GearedRotor, linear_modes as linear_modes
+from ._systems.rotor_presets import rotor_from_config as rotor_from_config, table_5_1_rotor as table_5_1_rotor
+from ._systems.torsional import (
+    DimensionalScales as DimensionalScales,
+    TorsionalGearPair as TorsionalGearPair,
+    backlash as backlash,
 )
 from ._workflows.batch import (
     batched_continuation as batched_continuation,
@@ -231,6 +208,13 @@ from ._workflows.distributed import (
     initialise_distributed as initialise_distributed,
     sharded_vmap as sharded_vmap,
 )
+
+# Sub-harmonics, existence maps, sweeps
+from ._workflows.existence import (
+    existence_map as existence_map,
+    existence_point as existence_point,
+    period2_branches as period2_branches,
+)
 from ._workflows.sensitivity import (
     PeriodicPoint as PeriodicPoint,
     bifurcation_point as bifurcation_point,
@@ -245,6 +229,22 @@ from ._workflows.sensitivity import (
     sensitivity_rows as sensitivity_rows,
     signal_samples as signal_samples,
     solve_periodic as solve_periodic,
+)
+from ._workflows.subharmonics import (
+    SubharmonicBranch as SubharmonicBranch,
+    branch_from_state as branch_from_state,
+    embed_coeffs as embed_coeffs,
+    period_doubling_points as period_doubling_points,
+    subharmonic_content as subharmonic_content,
+    switch_at_period_doubling as switch_at_period_doubling,
+    unstable_ranges as unstable_ranges,
+)
+from ._workflows.sweeps import (
+    SweepResult as SweepResult,
+    bifurcation_diagram as bifurcation_diagram,
+    class_changes as class_changes,
+    frequency_grid as frequency_grid,
+    sequential_sweep as sequential_sweep,
 )
 from .presets import PRESETS as PRESETS, preset as preset, preset_names as preset_names
 

@@ -90,6 +90,16 @@ class AbstractSystem(eqx.Module):
         """
         return jnp.zeros((self.ndof, 0))
 
+    def excitation_periodic(self) -> bool:
+        """Whether `force` is periodic with the excitation period ``2πν/Ω`` (default True).
+
+        Harmonic balance needs it. A system with parts periodic at incommensurate frequencies
+        (rolling-element bearings whose roller passes are not locked to the mesh) returns False;
+        the harmonic-balance entry points then refuse it (integrate it in time, or average those
+        parts first).
+        """
+        return True
+
     def structure(self) -> "LinearStructure | None":
         """The constant linear part and the nonlinear coordinates (default ``None``: none).
 

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import finite_difference_jacobian
 
 import hypoidjax as hj
 from hypoidjax._solvers.condensed import CondensedHarmonicBalance
@@ -13,8 +14,6 @@ from hypoidjax._solvers.floquet import _force_jacobians, floquet, monodromy, sor
 from hypoidjax._solvers.hbm import HarmonicBalance, solve_hbm
 from hypoidjax._system import AbstractSystem, LinearStructure
 from hypoidjax._systems.torsional import backlash
-
-from helpers import finite_difference_jacobian
 
 
 def solve(system, omega, hb, start=None):

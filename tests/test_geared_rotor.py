@@ -296,6 +296,15 @@ def test_floquet_against_flow_monodromy(light, impacting_solution):
     np.testing.assert_allclose(lead(mu_hbm), lead(mu_ni), atol=2e-3)
 
 
+def test_harmonic_balance_refuses_time_varying_bearings(heavy_tv):
+    # Roller passes are not locked to the mesh: HBM needs the averaged supports.
+    assert not heavy_tv.excitation_periodic() and heavy_tv.time_invariant().excitation_periodic()
+    with pytest.raises(ValueError, match="time_invariant"):
+        hj.continuation(heavy_tv, 0.5, 1.0, harmonics=2)
+    with pytest.raises(ValueError, match="time_invariant"):
+        hj.solve_hbm(heavy_tv, 0.5, hj.HarmonicBalance(2))
+
+
 def test_time_invariant_and_config(heavy_tv):
     ti = heavy_tv.time_invariant()
     assert isinstance(ti, hj.GearedRotor)

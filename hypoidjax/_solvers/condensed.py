@@ -265,4 +265,3 @@ class CondensedHarmonicBalance(eqx.Module):
         comp = self.compliance(system, omega)
         g0 = self._reduced_harmonics(system, x, omega)[0]
         return comp.lam_e + comp.lam_b @ g0
-

@@ -44,7 +44,7 @@ from .bifurcation import (
     tangent,
 )
 from .floquet import default_floquet_steps
-from .hbm import HarmonicBalance, signal_statistics, solve_hbm
+from .hbm import HarmonicBalance, check_excitation_periodic, signal_statistics, solve_hbm
 
 
 FORMULATIONS = ("auto", "full", "condensed")
@@ -554,6 +554,7 @@ def _discretisation(system, hb, formulation, harmonics, samples, subharmonic):
     """The discretisation object `continuation` works with (see its `hb`, `formulation`)."""
     if formulation not in FORMULATIONS:
         raise ValueError(f"`continuation(formulation={formulation!r})`: expected one of {FORMULATIONS}.")
+    check_excitation_periodic("continuation", system)
     if hb is not None:
         return hb
     if formulation == "auto":

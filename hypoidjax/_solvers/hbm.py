@@ -186,9 +186,7 @@ def rigid_basis(system: AbstractSystem) -> Float[Array, "ndof k"]:
     """Orthonormal basis of the span of `system.rigid_modes()` (``(ndof, 0)`` when none)."""
     phi = jnp.asarray(system.rigid_modes(), float)
     if phi.ndim != 2 or phi.shape[0] != system.ndof:
-        raise ValueError(
-            f"`{type(system).__name__}.rigid_modes()` has shape {phi.shape}; expected ({system.ndof}, k)."
-        )
+        raise ValueError(f"`{type(system).__name__}.rigid_modes()` has shape {phi.shape}; expected ({system.ndof}, k).")
     if phi.shape[1] == 0:
         return phi
     return jnp.linalg.qr(phi)[0]
@@ -249,6 +247,17 @@ def _start_unknowns(system: AbstractSystem, hb, coeffs0, omega):
     )
 
 
+def check_excitation_periodic(where: str, system) -> None:
+    """Refuse a system whose force is not periodic with the excitation (harmonic balance needs it)."""
+    if not system.excitation_periodic():
+        raise ValueError(
+            f"`{where}`: {type(system).__name__} has parts periodic at frequencies incommensurate with the "
+            "excitation (time-varying bearings); harmonic balance needs a periodic force: use "
+            "`system.time_invariant()` (roller-pass averaged) for HBM and integrate the time-varying "
+            "system in time."
+        )
+
+
 @eqx.filter_jit
 def solve_hbm(
     system: AbstractSystem,
@@ -275,6 +284,7 @@ def solve_hbm(
     ``100 atol`` and finite, and, for a system with rigid modes, the mean load along them
     (`hb.rigid_load`, the equations the gauge replaces) is below ``100 atol`` too.
     """
+    check_excitation_periodic("solve_hbm", system)
     omega = jnp.asarray(omega, float)
     x0 = _start_unknowns(system, hb, coeffs0, omega)
     fn = lambda x, w: hb.residual(system, x, w)

@@ -263,6 +263,10 @@ class Assembly(AbstractSystem):
             scaling,
         )
 
+    def excitation_periodic(self) -> bool:
+        """False while a time-varying component (roller orbit) is left: use `time_invariant()` for HBM."""
+        return not any(isinstance(c, AbstractTimeVaryingComponent) for c in self.components)
+
     def time_invariant(self) -> "Assembly":
         """Every [`hypoidjax.AbstractTimeVaryingComponent`][] replaced by its average."""
         comps = tuple(c.time_invariant() if isinstance(c, AbstractTimeVaryingComponent) else c for c in self.components)

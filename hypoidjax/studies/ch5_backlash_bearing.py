@@ -131,7 +131,9 @@ def _summary(br, folds, jump_folds, up_ti, down_ti, up_tv, wide, s) -> dict:
             f"{hi_f:.1f} Hz (NI grid step {step:.1f} Hz)",
         ),
         "NI jumps at the HBM folds": dict(
-            reproduced=bool(min(abs(ju - hi_f), abs(ju - lo_f)) <= step / 2 and min(abs(jd - hi_f), abs(jd - lo_f)) <= step / 2),
+            reproduced=bool(
+                min(abs(ju - hi_f), abs(ju - lo_f)) <= step / 2 and min(abs(jd - hi_f), abs(jd - lo_f)) <= step / 2
+            ),
             numbers=f"sweep-up jump at {ju:.1f} Hz, sweep-down jump at {jd:.1f} Hz (midpoints of the NI grid "
             f"interval), HBM folds {lo_f:.1f} and {hi_f:.1f} Hz",
         ),

@@ -155,7 +155,7 @@ def _summary(rotor, br, hz, stats, cmp_rows, s) -> dict:
     conclusions = {
         "dynamic mesh force insensitive to time-varying bearings": dict(
             reproduced=tv["mesh_force"] < 0.05,
-            numbers=f"max relative change of the dynamic mesh force TV vs TI over the NI points: {tv['mesh_force']:.2e}",
+            numbers=f"largest relative change of the dynamic mesh force, TV vs TI: {tv['mesh_force']:.2e}",
         ),
         "bearing axial reactions sensitive to time-varying bearings": dict(
             reproduced=min(tv["bearing2_axial"], tv["bearing4_axial"]) > 2 * tv["mesh_force"],
