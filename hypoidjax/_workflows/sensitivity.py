@@ -356,7 +356,7 @@ def bifurcation_system(system: AbstractSystem, hb, u, b, c, kind: str, *, test: 
 
     **Arguments:**
 
-    - `u`: ``[X_flat, Ω]``; `b`, `c`: the bordering vectors of [`hypoidjax.bordered_test`][]
+    - `u`: ``[X_flat, Ω]``; `b`, `c`: the bordering vectors of `bordered_test` (in this module)
       (near the left and right null vectors of the test matrix; held fixed).
     - `kind`: one of `BIFURCATION_KINDS`.
     - `test`: for folds, ``"jacobian"`` (``∂R/∂X`` singular: the fold of the discretised
