@@ -111,16 +111,19 @@ def test_switching_refuses_non_doubling_index(baseline, period1):
         switch_at_period_doubling(baseline, period1, 3, 0.2, 2.5)
 
 
-def test_switched_branch_stable_points_match_ni(baseline, period2):
+def test_switched_branch_stable_points_match_ni(baseline, period1, period2):
     from test_hbm_vs_ni import _ni_check, _robust_stable, _spread
 
     d = period2.to_numpy()
     # The stable windows of the period-2 branch are narrow (0.949-0.990, 1.250-1.350 and
     # 1.747-1.805 at R = 8 with the switch-splitting Floquet), so keep 0.015 from their ends.
-    # Near the period doublings of the period-1 branch (where the period-2 branch is born) the
-    # period-2 content vanishes and NI cannot tell the motion from period 1: keep genuine ones.
+    # Near the period doublings of the period-1 branch, where the period-2 branch is born, a
+    # multiplier is close to -1: the period-2 content vanishes and NI settles too slowly for
+    # its period to be detected, so keep 0.03 from them too.
     stable = _robust_stable(d, 0.015)
-    stable = stable[subharmonic_content(d["coeffs"][stable], 2) > 0.05]
+    pd = np.array([p.omega for p in period1.bifurcations("period-doubling")])
+    far = np.min(np.abs(d["omega"][stable][:, None] - pd[None, :]), axis=1) > 0.03
+    stable = stable[far & (subharmonic_content(d["coeffs"][stable], 2) > 0.05)]
     pts = _spread(stable, d["omega"], 3)
     assert len(pts) >= 2
     res = _ni_check(baseline, period2.up.hb, d, pts, 2)
