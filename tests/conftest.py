@@ -11,6 +11,10 @@ import os
 
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The CLI enables the persistent compilation cache at start; tests call the CLI in-process from
+# several xdist workers at once, and a cache write from one worker aborted another (seen in
+# the slow suite). The cache's own test turns it back on in a subprocess with its own folder.
+os.environ.setdefault("HYPOIDJAX_NO_CACHE", "1")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
