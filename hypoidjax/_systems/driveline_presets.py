@@ -49,7 +49,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._components.bodies import RigidBody
 from .._components.housing import (
     MEASURED_POINTS,
     HousingSubstructure,
@@ -65,15 +64,14 @@ from .._components.housing_component import (
     HousingMount,
     modal_substructure,
 )
-from .._components.mesh import MeshFlank, MeshModel
-from .._components.mesh_synthesis import spiral_bevel_mesh
+from .._components.mesh import MeshModel
 from .._components.propshaft import UniversalJoint, table_7_1_propshaft
 from .._components.propshaft_component import JointComponent, PropshaftComponent
 from .._components.shaft import shaft_assembly_example
 from .._components.supports import Support, support_from_assembly
 from .assembly import Assembly, Scaling
-from .geared_rotor import GearedRotor, mesh_damping
-from .rotor_presets import DEFAULTS, LOAD_CASES
+from .geared_rotor import GearedRotor
+from .rotor_presets import DEFAULTS, LOAD_CASES, mesh_from_table, rotor_from_table
 
 
 #: Table 6.1 (= Table 7.2) system and gear data [kg, kg m², N m/rad, m, rad].
@@ -112,24 +110,7 @@ ROTOR_DEFAULTS = {
 
 def table_6_1_mesh(**overrides) -> MeshModel:
     """The Table 6.1 mesh: pitch-cone geometry of the gear data, the ch5 heavy-load mesh data."""
-    p = _rotor_params(overrides)
-    t = TABLE_6_1
-    base = spiral_bevel_mesh(
-        teeth=t["teeth"],
-        pitch_angles=t["pitch_angles"],
-        spiral_angle=t["spiral_angle"],
-        face_width=t["face_width"],
-        pinion_mean_radius=p["pinion_mean_radius"],
-        pressure_angle=p["pressure_angle"],
-        specific_stiffness=p["mesh_stiffness"] / t["face_width"],
-        backlash=p["backlash"],
-    )
-    c = mesh_damping(base, t["pinion_spin_inertia"], t["gear_spin_inertia"], p["mesh_damping_ratio"])
-    k = jnp.array([p["mesh_stiffness"], p["stiffness_variation"], 0.0])
-    te = jnp.array([0.0, 0.0, p["te_amplitude"]])
-    c = jnp.stack([c, 0.0 * c, 0.0 * c])
-    flanks = [MeshFlank(k, c, te, f.n_p, f.r_p, f.n_g, f.r_g) for f in (base.drive, base.coast)]
-    return MeshModel(*flanks, base.backlash, base.n_teeth_pinion)
+    return mesh_from_table(TABLE_6_1, _rotor_params(overrides))
 
 
 def _rotor_params(overrides: dict) -> dict:
@@ -163,7 +144,6 @@ def table_6_1_rotor(**overrides) -> GearedRotor:
     calibration, FE mesh of the shafts).
     """
     p = _rotor_params(overrides)
-    t = TABLE_6_1
     ps, gs = _supports(float(p["radial_to_axial"]), float(p["length_factor"]), int(p["elements_per_span"]))
     mesh_keys = (
         "mesh_stiffness",
@@ -174,19 +154,7 @@ def table_6_1_rotor(**overrides) -> GearedRotor:
         "pressure_angle",
         "mesh_damping_ratio",
     )
-    return GearedRotor.build(
-        mesh=table_6_1_mesh(**{k: p[k] for k in mesh_keys}),
-        pinion=RigidBody(t["pinion_mass"], t["pinion_bending_inertia"], t["pinion_spin_inertia"]),
-        gear=RigidBody(t["gear_mass"], t["gear_bending_inertia"], t["gear_spin_inertia"]),
-        pinion_support=ps,
-        gear_support=gs,
-        engine_inertia=t["engine_inertia"],
-        load_inertia=t["load_inertia"],
-        input_stiffness=t["input_stiffness"],
-        output_stiffness=t["output_stiffness"],
-        engine_torque=p["engine_torque"],
-        structural_damping_ratio=p["structural_damping_ratio"],
-    )
+    return rotor_from_table(TABLE_6_1, table_6_1_mesh(**{k: p[k] for k in mesh_keys}), (ps, gs), p)
 
 
 def _rebuild(asm: Assembly, components, dof_maps, names, new_dofs, new_scales) -> Assembly:

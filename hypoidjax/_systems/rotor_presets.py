@@ -90,10 +90,10 @@ def _flank(flank: MeshFlank, stiffness, damping, te) -> MeshFlank:
     return MeshFlank(stiffness, damping, te, flank.n_p, flank.r_p, flank.n_g, flank.r_g)
 
 
-def table_5_1_mesh(**overrides) -> MeshModel:
-    """The Table 5.1 mesh of a preset (the mesh keys of `DEFAULTS`, damping from ζ_m)."""
-    p = _params(overrides)
-    t = TABLE_5_1
+def mesh_from_table(t: dict, p: dict) -> MeshModel:
+    """The mesh of a gear-data table `t` (teeth, pitch and spiral angles, face width, spin
+    inertias) with the resolved assumed values `p` (mesh stiffness and its first-harmonic
+    variation, TE amplitude, backlash, mean radius, pressure angle, mesh damping ratio ζ_m)."""
     base = spiral_bevel_mesh(
         teeth=t["teeth"],
         pitch_angles=t["pitch_angles"],
@@ -107,8 +107,32 @@ def table_5_1_mesh(**overrides) -> MeshModel:
     c = mesh_damping(base, t["pinion_spin_inertia"], t["gear_spin_inertia"], p["mesh_damping_ratio"])
     k = jnp.array([p["mesh_stiffness"], p["stiffness_variation"], 0.0])
     te = jnp.array([0.0, 0.0, p["te_amplitude"]])
-    c = jnp.array([c, 0.0, 0.0])
+    c = jnp.stack([c, 0.0 * c, 0.0 * c])
     return MeshModel(_flank(base.drive, k, c, te), _flank(base.coast, k, c, te), base.backlash, base.n_teeth_pinion)
+
+
+def table_5_1_mesh(**overrides) -> MeshModel:
+    """The Table 5.1 mesh of a preset (the mesh keys of `DEFAULTS`, damping from ζ_m)."""
+    return mesh_from_table(TABLE_5_1, _params(overrides))
+
+
+def rotor_from_table(t: dict, mesh: MeshModel, supports, p: dict) -> GearedRotor:
+    """The 14-DOF rotor of a system-data table `t` (inertias, masses, shaft stiffnesses) with its
+    mesh, its (pinion, gear) supports and the resolved engine torque and structural damping."""
+    ps, gs = supports
+    return GearedRotor.build(
+        mesh=mesh,
+        pinion=RigidBody(t["pinion_mass"], t["pinion_bending_inertia"], t["pinion_spin_inertia"]),
+        gear=RigidBody(t["gear_mass"], t["gear_bending_inertia"], t["gear_spin_inertia"]),
+        pinion_support=ps,
+        gear_support=gs,
+        engine_inertia=t["engine_inertia"],
+        load_inertia=t["load_inertia"],
+        input_stiffness=t["input_stiffness"],
+        output_stiffness=t["output_stiffness"],
+        engine_torque=p["engine_torque"],
+        structural_damping_ratio=p["structural_damping_ratio"],
+    )
 
 
 def _params(overrides: dict) -> dict:
@@ -162,7 +186,6 @@ def table_5_1_rotor(**overrides) -> GearedRotor:
     (roller-pass averaged) or ``"tv"`` (roller orbit, eq 5.9).
     """
     p = _params(overrides)
-    t = TABLE_5_1
     mesh_keys = ("mesh_stiffness", "backlash", "pinion_mean_radius", "pressure_angle", "mesh_damping_ratio")
     mesh = table_5_1_mesh(
         **{k: p[k] for k in mesh_keys},
@@ -170,25 +193,13 @@ def table_5_1_rotor(**overrides) -> GearedRotor:
         stiffness_variation=p["stiffness_variation"],
         te_amplitude=p["te_amplitude"],
     )
-    ps, gs = table_5_1_supports(
+    supports = table_5_1_supports(
         p["bearings"],
         radial_to_axial=p["radial_to_axial"],
         length_factor=p["length_factor"],
         elements_per_span=p["elements_per_span"],
     )
-    return GearedRotor.build(
-        mesh=mesh,
-        pinion=RigidBody(t["pinion_mass"], t["pinion_bending_inertia"], t["pinion_spin_inertia"]),
-        gear=RigidBody(t["gear_mass"], t["gear_bending_inertia"], t["gear_spin_inertia"]),
-        pinion_support=ps,
-        gear_support=gs,
-        engine_inertia=t["engine_inertia"],
-        load_inertia=t["load_inertia"],
-        input_stiffness=t["input_stiffness"],
-        output_stiffness=t["output_stiffness"],
-        engine_torque=p["engine_torque"],
-        structural_damping_ratio=p["structural_damping_ratio"],
-    )
+    return rotor_from_table(TABLE_5_1, mesh, supports, p)
 
 
 _LOAD_TEXT = {"heavy": "TV mesh 55-60 kN/mm, no contact loss", "light": "TI mesh, backlash"}
