@@ -23,11 +23,6 @@ def n_coeffs(n_harmonics: int) -> int:
     return 2 * n_harmonics + 1
 
 
-def _harmonic_numbers(ncoeff: int) -> np.ndarray:
-    """Harmonic number of each coefficient slot: ``[0, 1, 1, 2, 2, ...]``."""
-    return np.concatenate([[0], np.repeat(np.arange(1, (ncoeff - 1) // 2 + 1), 2)])
-
-
 def basis(phase, n_harmonics: int):
     """``[1, cos φ, sin φ, cos 2φ, sin 2φ, ...]`` at each phase φ (radians), shape ``(..., 2R+1)``.
 

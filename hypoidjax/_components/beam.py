@@ -351,8 +351,3 @@ def uniform_beam(length, section: BeamSection, n_elements: int, **material) -> B
         raise ValueError(f"`uniform_beam(n_elements=...)` got {n_elements}; expected an integer >= 1.")
     check_positive("uniform_beam", "length", length)
     return BeamModel(jnp.linspace(0.0, length, int(n_elements) + 1), section, **material)
-
-
-def beam_example() -> BeamModel:
-    """A 1 m steel shaft of 50 mm diameter in 10 Timoshenko elements."""
-    return uniform_beam(1.0, solid_section(0.025), 10)

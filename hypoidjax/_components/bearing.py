@@ -309,11 +309,6 @@ def table_bearing(
     )
 
 
-def bearing_example() -> RollingBearing:
-    """Bearing #1 of Table 5.1 (17 rollers, r_p = 55 mm, α0 = 0.237 rad, L = 40 mm)."""
-    return table_bearing(1)
-
-
 def kxx_over_angle(bearing: RollingBearing, axial_load, radial_load=0.0, angle_max_deg=30.0, n_samples: int = 61):
     """k_xx [N/m] over cage angles 0..`angle_max_deg` at the operating point (Fig 5.6's axes).
 

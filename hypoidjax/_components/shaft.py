@@ -200,8 +200,3 @@ def shaft_assembly_example(
     fa = [TABLE_5_1_BEARINGS[n]["axial_load"] for n in numbers]
     fr = [radial_to_axial * f for f in fa]
     return ShaftBearingAssembly.at_preload(shaft, bearings, (m, 2 * m), 0, fa, fr)
-
-
-def support_stiffness_examples(table: str = "5.1", **kwargs) -> dict:
-    """``{"pinion": K_p, "gear": K_g}`` 6x6 mean (cage angle 0) support matrices of the presets."""
-    return {b: shaft_assembly_example(b, table, **kwargs).support_stiffness() for b in ("pinion", "gear")}

@@ -103,22 +103,6 @@ def plot_sweep(result, label: str = "", ax=None, poincare: bool = True, directio
     return ax
 
 
-def plot_bifurcation(result, ax=None, label: str = "x̃ at phase 0 (Poincaré points)"):
-    """Poincaré displacement against Ω for a 1-D sweep or a (Ω, initial state) batch."""
-    ax = new_axes() if ax is None else ax
-    om = np.asarray(result.omega)
-    p = np.asarray(result.poincare)[..., 0]
-    ok = np.asarray(result.ok)
-    om_b = np.broadcast_to(om.reshape(om.shape + (1,) * (p.ndim - om.ndim)), p.shape)
-    ok_b = np.broadcast_to(ok.reshape(ok.shape + (1,) * (p.ndim - ok.ndim)), p.shape)
-    ax.plot(om_b[ok_b], p[ok_b], ".", ms=1.0, color="k", label=label)
-    ax.set_xlabel(OMEGA_LABEL)
-    ax.set_ylabel("x̃ at excitation phase 0")
-    ax.set_title("bifurcation diagram")
-    ax.legend(fontsize=7, loc="best", markerscale=4)
-    return ax
-
-
 def sweep_figure(result, path, direction: str | None = None, title: str = ""):
     """Write the `plot_sweep` figure of a sweep to `path`."""
     fig, axes = new_figure(1, 1, (7, 4))
