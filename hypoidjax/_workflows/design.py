@@ -1,13 +1,21 @@
 """Gradient-based design with optax against nonlinear response measures.
 
 The free parameters are leaves of the system selected by ``where(system) -> tuple of leaves``
-(as for `eqx.tree_at`). Each is bounded, ``p = lo + (hi - lo) σ(z)`` with ``z`` unconstrained
-(the logistic σ), so the optimiser never leaves the box. An objective returns its value, its
-gradient with respect to the system (from the implicit sensitivities of
-[`hypoidjax.solve_periodic`][] and friends), whether every solve converged, and the start
-data for the next call (the previous optimum's solutions), so each iteration re-uses the
-last branch. A failed solve is recorded in the history and its step is undone with a halved
-step size; it is never used as an objective value.
+(as for `eqx.tree_at`), each within bounds. An objective returns its value, its gradient with
+respect to the system (from the implicit sensitivities of [`hypoidjax.solve_periodic`][] and
+friends), whether every solve converged, and the start data for the next call (the previous
+optimum's solutions), so each iteration re-uses the last branch.
+
+Two methods. The default is projected gradient descent in the box scaled to ``[0, 1]`` with
+a backtracking (Armijo) line search: a step is taken only if it lowers the objective by a
+fraction of the decrease the gradient predicts, so the iterates descend monotonically, steps
+that leave the box are projected onto it (an optimum on a bound is reached exactly), and it
+stops on a small projected gradient or a step below `xtol`. This suits band-peak objectives,
+which are Lipschitz but not smooth: their minimum often sits where the response changes
+character (a jump or a contact loss appears), a kink that no fixed step size resolves.
+With an optax `optimiser` the parameters are instead ``p = lo + (hi - lo) σ(z)`` (the
+logistic σ) and optax steps in ``z``. In both, a failed solve is recorded in the history and
+its step is retried smaller; it is never used as an objective value.
 """
 
 from collections.abc import Callable, Sequence
@@ -18,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .._results import RESULTS
 from .._solvers.continuation import continuation
 from .._system import AbstractSystem
 from .sensitivity import nondifferentiable, response, solve_periodic
@@ -38,8 +47,9 @@ class DesignResult(eqx.Module):
 
     - `system`: the best design found (converged objective); `params`: its free parameters.
     - `value`: its objective (response plus penalty); `initial_value`: the start's.
-    - `history`: one dict per iteration (``iteration, params..., objective, response, penalty,
-      grad_norm, ok, step_scale``); `n_evaluations`: objective calls; `message`.
+    - `history`: one dict per objective call (``iteration, params..., objective, response,
+      penalty, grad_norm, ok, step_scale``, and for the line search ``accepted``: the trial was
+      taken); `n_evaluations`: objective calls (line-search trials included); `message`.
     """
 
     system: AbstractSystem
@@ -103,6 +113,9 @@ def optimise_design(
     gtol: float = 1e-6,
     max_failures: int = 4,
     names: Sequence[str] | None = None,
+    xtol: float = 1e-3,
+    initial_step: float = 0.25,
+    max_backtracks: int = 8,
 ) -> DesignResult:
     """Minimise ``objective(system) + penalty(params)`` over the bounded leaves `where(system)`.
 
@@ -113,14 +126,20 @@ def optimise_design(
     - `lower`, `upper`: one bound per leaf (the initial values must lie strictly inside).
     - `start`: start data for the first objective call (e.g. a branch); then each call gets
       the previous converged call's `start`.
-    - `optimiser`: an optax transformation (default ``optax.adam(0.2)`` in the unconstrained
-      coordinates).
-    - `steps`: iterations; `tol`: stop when the objective changes by less than `tol`
-      (relative) over two iterations; `gtol`: stop when the gradient norm in the
-      unconstrained coordinates falls below `gtol`.
+    - `optimiser`: ``None`` (default) for the projected line search in the box scaled to
+      ``[0, 1]`` (module docstring), or an optax transformation stepping in the logistic
+      coordinates.
+    - `steps`: iterations (line search: accepted steps); `tol`: stop when the objective
+      changes by less than `tol` (relative) over two iterations; `gtol`: stop when the
+      gradient norm falls below `gtol` (line search: the projected gradient in the scaled box;
+      optax: the gradient in the logistic coordinates).
     - `penalty`: optional ``params -> scalar`` cost added to the objective (a JAX function).
-    - `max_failures`: consecutive failed evaluations before giving up.
+    - `max_failures`: consecutive failed evaluations before giving up (optax path).
     - `names`: parameter names for the history (default ``p0, p1, ...``).
+    - `xtol`: line search: stop when the accepted step, or the trial step after
+      `max_backtracks` halvings, moves the scaled parameters by less than `xtol` (max-norm).
+    - `initial_step`: line search: the first trial step's length in the scaled box (max-norm);
+      later iterations start from twice the last accepted step.
 
     **Returns:** a [`hypoidjax.DesignResult`][].
     """
@@ -138,9 +157,27 @@ def optimise_design(
             f"lower={np.asarray(lo).tolist()} and upper={np.asarray(hi).tolist()}"
         )
     names = list(names) if names is not None else [f"p{k}" for k in range(p0.size)]
-    opt = optimiser if optimiser is not None else optax.adam(0.2)
     pen = penalty if penalty is not None else (lambda p: jnp.zeros(()))
     pen_vg = jax.jit(jax.value_and_grad(lambda p: pen(p)))
+    if optimiser is None:
+        return _line_search(
+            objective,
+            system,
+            where,
+            np.asarray(lo),
+            np.asarray(hi),
+            p0,
+            start,
+            pen_vg,
+            names,
+            steps=steps,
+            tol=tol,
+            gtol=gtol,
+            xtol=xtol,
+            initial_step=initial_step,
+            max_backtracks=max_backtracks,
+        )
+    opt = optimiser
     to_sys = lambda z: _set(system, where, from_unconstrained(z, lo, hi))
     last_grad = None
 
@@ -212,6 +249,82 @@ def optimise_design(
     return DesignResult(best[2], best[1], best[0], initial, history, n_eval, message)
 
 
+def _line_search(
+    objective, system, where, lo, hi, p0, start, pen_vg, names, *, steps, tol, gtol, xtol, initial_step, max_backtracks
+):
+    """Projected gradient descent with Armijo backtracking in ``u = (p - lo)/(hi - lo) ∈ [0, 1]``."""
+    span = hi - lo
+    history: list = []
+    n_eval = 0
+
+    def evaluate(u, it, alpha, cur_start):
+        nonlocal n_eval
+        params = lo + span * u
+        ev = objective(_set(system, where, jnp.asarray(params)), cur_start)
+        n_eval += 1
+        row = {"iteration": it, **{n: float(v) for n, v in zip(names, params)}, "step_scale": alpha}
+        if not ev.ok:
+            history.append(
+                {**row, "objective": np.nan, "response": np.nan, "penalty": np.nan, "grad_norm": np.nan}
+                | {"ok": False, "accepted": False}
+            )
+            return None
+        pval, pgrad = pen_vg(jnp.asarray(params))
+        g_u = (np.asarray(_leaf_grads(ev.grads, where, params.size)) + np.asarray(pgrad)) * span
+        value = float(ev.value) + float(pval)
+        pg = np.clip(u - g_u, 0.0, 1.0) - u  # projected gradient step of unit length
+        history.append(
+            {**row, "objective": value, "response": float(ev.value), "penalty": float(pval)}
+            | {"grad_norm": float(np.max(np.abs(pg))), "ok": True, "accepted": False}
+        )
+        return value, g_u, pg, ev.start, len(history) - 1
+
+    u = (np.asarray(p0, float) - lo) / span
+    cur = evaluate(u, 0, 0.0, start)
+    if cur is None:
+        return DesignResult(system, p0, float("nan"), float("nan"), history, n_eval, "initial evaluation failed")
+    history[cur[4]]["accepted"] = True
+    initial = cur[0]
+    step = initial_step
+    message = f"stopped after {steps} iterations"
+    values = [initial]
+    for it in range(1, steps + 1):
+        value, g_u, pg, cur_start, _ = cur
+        if np.max(np.abs(pg)) < gtol:
+            message = f"converged: projected gradient below {gtol:g}"
+            break
+        gmax = float(np.max(np.abs(g_u)))
+        alpha = step / gmax
+        taken = None
+        for _ in range(max_backtracks + 1):
+            trial_u = np.clip(u - alpha * g_u, 0.0, 1.0)
+            d = trial_u - u
+            if np.max(np.abs(d)) < 0.1 * xtol:
+                break
+            trial = evaluate(trial_u, it, float(alpha * gmax), cur_start)
+            if trial is not None and trial[0] <= value + 1e-4 * float(g_u @ d):
+                taken = (trial_u, trial, float(np.max(np.abs(d))))
+                break
+            alpha *= 0.5
+        if taken is None:
+            message = f"converged: no descent step longer than {xtol:g} (scaled) lowers the objective"
+            break
+        u, cur, moved = taken
+        history[cur[4]]["accepted"] = True
+        values.append(cur[0])
+        step = min(2.0 * moved, 1.0)
+        if moved < xtol:
+            message = f"converged: step below {xtol:g} (scaled)"
+            break
+        if len(values) >= 3 and max(abs(values[-1] - values[-2]), abs(values[-2] - values[-3])) <= tol * abs(
+            values[-1]
+        ):
+            message = f"converged: objective changed by < {tol:g} (relative) over two iterations"
+            break
+    params = lo + span * u
+    return DesignResult(_set(system, where, jnp.asarray(params)), params, cur[0], initial, history, n_eval, message)
+
+
 def differentiable_objective(fn: Callable) -> Callable:
     """An objective for [`hypoidjax.optimise_design`][] from a pure JAX function.
 
@@ -276,6 +389,7 @@ def band_peak_objective(
     observable=None,
     refine: int = 4,
     branch_range: tuple[float, float] | None = None,
+    restart_omega: float | None = None,
     **continuation_kwargs,
 ) -> Callable:
     """Objective: the largest `measure` over the period-1 branch in ``[omega_min, omega_max]``.
@@ -287,14 +401,21 @@ def band_peak_objective(
     Danskin's theorem that fixed-Ω derivative is the derivative of the maximum over the
     branch, also where the maximum sits at a kink of the piecewise-smooth branch.
     `branch_range` is the continuation's range (default the band), for bands whose lower
-    end lies where the linear start guess does not converge.
+    end lies where the linear start guess does not converge. If the start fails anyway (a
+    design whose response at the range's lower end is already large, so Newton from the
+    linear solution diverges), the branch is continued again from `restart_omega` (default
+    half the lower end), where the response is nearly linear, up through the band.
     The returned `start` is the peak solution (the next call's refinement starts there).
     """
     kw = {"stability": False, "locate": False, **continuation_kwargs}
+    lo_range, hi_range = branch_range or (omega_min, omega_max)
+    restart = 0.5 * lo_range if restart_omega is None else float(restart_omega)
 
     def objective(system: AbstractSystem, start=None) -> Evaluation:
         sc = nondifferentiable(system)
-        br = continuation(sc, *(branch_range or (omega_min, omega_max)), **kw)
+        br = continuation(sc, lo_range, hi_range, **kw)
+        if br.result == RESULTS.start_failed:
+            br = continuation(sc, restart, hi_range, **kw)
         hb = br.hb
         n = int(br.n_points)
         w = np.asarray(br.omega)[:n]

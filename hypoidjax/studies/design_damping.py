@@ -1,24 +1,31 @@
-"""optax design of the baseline pair's damping and coast stiffness against the peak DTE over a band.
+"""Gradient-based design of the baseline pair's damping and coast stiffness against the peak DTE over a band.
 
-Objective: the largest RMS of x̃ on the period-1 branch over the primary-resonance band plus a
-linear cost on the damping ratio ([`hypoidjax.band_peak_objective`][]); free parameters ζ and
-the coast/drive stiffness ratio rk in bounds. The optax optimum is compared with the best
-point of a grid search over the same bounds (same objective, same solver settings), and the
-number of objective evaluations (each one continued branch) of both is reported.
+Objective: the largest RMS of x̃ (the hard maximum) on the period-1 branch over the band plus
+a linear cost on the damping ratio ([`hypoidjax.band_peak_objective`][]); free parameters ζ
+and the coast/drive stiffness ratio rk in bounds. The design is the projected line search of
+[`hypoidjax.optimise_design`][] (monotone descent, steps onto the bounds, stop on a step below
+`xtol`); it is compared with the best point of a grid search over the same bounds (same
+objective, same solver settings), with the objective evaluations (each one continued branch)
+and seconds of both.
+
+The objective is not smooth: above a damping threshold (which falls with rk) the
+contact-loss solution at the band's lower end no longer exists and the peak drops from about
+1.9 to 0.82 between neighbouring ζ. The optimum sits just above that threshold, where the
+saving in response first outweighs the cost of damping; the line search walks up to it by
+halving rejected steps.
 """
 
 import pathlib
 import time
 
 import numpy as np
-import optax
 
 import hypoidjax as hj
 from hypoidjax.io import write_csv, write_json
 
 
 NAME = "design-damping"
-DESCRIPTION = "optax design of damping ζ and coast stiffness rk against the peak DTE over the resonance band"
+DESCRIPTION = "Gradient-based design of damping ζ and coast stiffness rk against the peak DTE over the resonance band"
 
 BAND = (0.65, 1.0)
 LOWER, UPPER = (0.01, 0.5), (0.08, 2.0)
@@ -27,7 +34,7 @@ COST = 10.0  # objective units per unit of ζ
 
 def _settings(quick: bool) -> dict:
     if quick:
-        return dict(harmonics=6, steps=6, grid=3)
+        return dict(harmonics=6, steps=12, grid=5)
     return dict(harmonics=8, steps=25, grid=9)
 
 
@@ -51,7 +58,6 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         UPPER,
         steps=s["steps"],
         penalty=penalty,
-        optimiser=optax.adam(0.3),
         names=["zeta", "rk"],
     )
     t_opt = time.perf_counter() - t0
@@ -87,6 +93,9 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
         grid_evaluations=gs["n_evaluations"],
         grid_failed=int(np.sum(np.isnan(gs["values"]))),
         grid_seconds=t_grid,
+        method="projected gradient, Armijo backtracking (scaled box)",
+        evaluation_ratio=res.n_evaluations / gs["n_evaluations"],
+        seconds_ratio=t_opt / t_grid if t_grid > 0 else None,
         checks={
             "optimum_at_least_as_good_as_grid": bool(res.value <= gs["best_value"] + 1e-9),
             "fewer_evaluations_than_grid": bool(res.n_evaluations < gs["n_evaluations"]),
@@ -106,8 +115,8 @@ def _figure(out, res, gs, grid, system, best_sys, harmonics):
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     a = axes[0]
-    ok = [h for h in res.history if h["ok"]]
-    a.plot([h["iteration"] for h in ok], [h["objective"] for h in ok], "o-", label="optax (adam)")
+    ok = [h for h in res.history if h["accepted"]]
+    a.plot([h["iteration"] for h in ok], [h["objective"] for h in ok], "o-", label="line search (accepted)")
     a.axhline(gs["best_value"], color="k", ls="--", label="best grid point")
     a.set_xlabel("iteration")
     a.set_ylabel("peak RMS + cost")
@@ -117,7 +126,7 @@ def _figure(out, res, gs, grid, system, best_sys, harmonics):
     v = np.asarray(gs["values"])
     sc = a.scatter(grid[:, 0], grid[:, 1], c=v, cmap="viridis")
     fig.colorbar(sc, ax=a, label="objective")
-    a.plot([h["zeta"] for h in res.history], [h["rk"] for h in res.history], "r.-", label="optax path")
+    a.plot([h["zeta"] for h in ok], [h["rk"] for h in ok], "r.-", label="design path")
     a.set_xlabel("ζ")
     a.set_ylabel("rk")
     a.legend()
