@@ -3,6 +3,8 @@
 import sys
 import time
 
+import jax.numpy as jnp
+
 
 class Progress:
     """A progress line on stderr: redrawn in place on a terminal, otherwise one line at most
@@ -119,7 +121,38 @@ def check_frequency_range(s: dict) -> None:
         )
 
 
-def require_torsional(config, command: str) -> None:
-    """Refuse, in one line, a geared-rotor system for a command that summarises x̃."""
-    if config.kind != "torsional":
-        raise ValueError(f"{config.source!r}: `hypoidjax {command}` is not yet supported for geared-rotor systems")
+def has_mesh_observables(config) -> bool:
+    """Whether the config's system reports physical observables with the mesh force and
+    deflection (the geared rotor, the drivelines): ``sweep`` and ``simulate`` then report SI
+    outputs in Hz and N."""
+    system = config.system
+    fn = getattr(system, "observables", None)
+    if fn is None:
+        return False
+    q = jnp.zeros(system.ndof)
+    return {"mesh_force", "mesh_deflection"} <= set(fn(0.0, q, q, 1.0))
+
+
+def frequency_from_hz(system, hz: float, flag: str) -> float:
+    """The solvers' Ω of mesh frequency `hz` [Hz] typed as `flag`, or a message naming it."""
+    from ..io.tables import hz_to_frequency
+
+    to_omega = hz_to_frequency(system)
+    if to_omega is None:
+        raise ValueError(
+            f"{flag} needs a model with physical scales ([physical], [scales] or a geared rotor); "
+            "give the dimensionless Ω instead"
+        )
+    if not hz > 0:
+        raise ValueError(f"{flag} got {hz!r}; expected a mesh frequency > 0 Hz")
+    return to_omega(hz)
+
+
+def half_backlash(system):
+    """Half backlash b [m] of the system's ``mesh`` component (the flanks touch where the mesh
+    deflection relative to the unloaded TE, observable ``mesh_deflection``, has ``|δ - e0| > b``);
+    ``None`` when it has none."""
+    try:
+        return system.component("mesh").mesh.backlash
+    except (AttributeError, ValueError, KeyError):
+        return None

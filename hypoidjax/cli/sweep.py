@@ -1,14 +1,22 @@
 """``hypoidjax sweep PRESET_OR_CONFIG --omega-min A --omega-max B --out DIR``: sequential sweep by time integration.
 
-Each Ω starts from the end state of the previous one ([`hypoidjax.sequential_sweep`][]), so
-jumps and coexisting solutions show as in the text's NI sweeps. Writes, as it goes (after every
-``--chunk`` points, atomically):
+Each frequency starts from the end state of the previous one, so jumps and coexisting
+solutions show as in the text's NI sweeps. Writes, as it goes (after every ``--chunk`` points,
+atomically):
 
-- ``DIR/sweep.csv``: ``omega,mean,rms,xmax,xmin,period,impact,ok``, one row per finished Ω;
+- ``DIR/sweep.csv``, one row per finished frequency:
+  - the dimensionless torsional pair ([`hypoidjax.sequential_sweep`][]):
+    ``omega,mean,rms,xmax,xmin,period,impact,ok``;
+  - a system with physical observables (the geared rotor, the drivelines):
+    ``omega,mesh_frequency_hz,dynamic_mesh_force_N,dynamic_mesh_force_max_N``, the mean, RMS
+    (of signal − mean), max and min of every observable with its unit in the name, as in
+    ``branch.csv`` (``mesh_force_mean_N``, ``bearing2_axial_rms_N``, ``dte_rms_m``, ...), then
+    ``period,impact,ok``;
 - ``DIR/sweep.state.json``: the sweep's inputs, the number of finished points and the end state,
   from which ``--resume`` continues exactly where an interrupted run stopped;
 
-and ``DIR/sweep.png`` at the end.
+and ``DIR/sweep.png`` at the end. ``--hz-min``/``--hz-max``/``--hz-step`` give the grid in mesh
+frequency [Hz] for models with physical scales.
 """
 
 import json
@@ -25,14 +33,18 @@ from ._common import (
     add_quiet_argument,
     add_table_arguments,
     check_frequency_range,
-    require_torsional,
+    frequency_from_hz,
+    has_mesh_observables,
     table_values,
 )
-from ._integration import add_integration_arguments, integration_options, integration_settings
+from ._integration import add_integration_arguments, integration_options, integration_settings, observed_steady_state
 
 
 CSV_COLUMNS = ["omega", "mean", "rms", "xmax", "xmin", "period", "impact", "ok"]
 STATE_FILE = "sweep.state.json"
+
+
+ROTOR_TAIL = ["period", "impact", "ok"]
 
 
 def _inputs(config, grid, integration, direction) -> dict:
@@ -64,9 +76,9 @@ def _load_state(out, inputs) -> dict:
     return {"done": done, "rows": rows, "poincare": state["poincare"], "y": state["y"]}
 
 
-def _save(out, inputs, state) -> None:
+def _save(out, inputs, state, columns) -> None:
     """sweep.csv first, then the state that says how many of its rows are final."""
-    write_csv(out / "sweep.csv", state["rows"], CSV_COLUMNS)
+    write_csv(out / "sweep.csv", state["rows"], columns)
     write_json(out / STATE_FILE, {"inputs": inputs, **{k: state[k] for k in ("done", "poincare", "y")}})
 
 
@@ -82,22 +94,77 @@ def _plotted(state):
     )
 
 
+def _pair_chunk(system, part, y0, options, chunk):
+    """Rows, Poincaré points and end state of the points `part` of the dimensionless pair."""
+    from .. import sequential_sweep
+
+    n = len(part)
+    padded = np.concatenate([part, np.full(chunk - n, part[-1])])  # one compiled shape for every chunk
+    res = sequential_sweep(system, padded, y0, options=options)
+    return res.rows()[:n], np.asarray(res.poincare[:n]).tolist(), np.asarray(res.y_final[n - 1]).tolist()
+
+
+def observable_row(system, omega, stats, period, impact, ok) -> dict:
+    """One ``sweep.csv`` row of a system with observables (SI; columns as ``branch.csv``)."""
+    from .. import IMPACT_NAMES, period_label
+    from ..io.tables import STATISTICS, _column, observable_unit
+
+    mf = stats["mesh_force"]
+    row = {
+        "omega": float(omega),
+        "mesh_frequency_hz": float(system.omega_to_hz(omega)),
+        "dynamic_mesh_force_N": float(mf["rms"]),
+        "dynamic_mesh_force_max_N": float(mf["peak"]),
+    }
+    for name in sorted(stats):
+        unit = observable_unit(system, name)
+        row.update({_column(name, k, unit): float(stats[name][k]) for k in STATISTICS})
+    return row | {"period": period_label(period), "impact": IMPACT_NAMES[int(impact)], "ok": bool(ok)}
+
+
+def _observable_chunk(system, part, y0, options, chunk):
+    """The same for a system with observables, one compiled steady state per point; after a
+    failed point the next starts from the last good state."""
+    rows, poincare, y = [], [], y0
+    for omega in part:
+        ss, stats, period, impact, pts = observed_steady_state(system, float(omega), y, options)
+        ok = bool(ss.ok)
+        rows.append(observable_row(system, float(omega), stats, period, impact, ok))
+        poincare.append(np.asarray(pts).tolist())
+        if ok:
+            y = np.asarray(ss.y_final)
+    return rows, poincare, None if y is None else np.asarray(y).tolist()
+
+
+def _step(args, system) -> float:
+    """The Ω step: ``--hz-step`` converted, or ``--step``."""
+    if args.hz_step is not None:
+        return frequency_from_hz(system, args.hz_step, "--hz-step")
+    step = 0.01 if args.step is None else args.step
+    if not step > 0:
+        raise ValueError(f"--step got {step!r}; expected a number > 0 (dimensionless Ω step)")
+    return step
+
+
 def _cmd(args) -> int:
-    from .. import frequency_grid, sequential_sweep
+    from .. import frequency_grid
     from ..io.config import resolve_config
     from ..plotting.analysis import sweep_figure
+    from ..plotting.rotor import observable_sweep_figure
+    from .frf import _frequency_range
 
     config = resolve_config(args.config)
-    require_torsional(config, "sweep")
-    s = config.settings("solver", table_values(args, "solver"))
+    physical = has_mesh_observables(config)
+    given = table_values(args, "solver")
+    s = config.settings("solver", given)
+    _frequency_range(config.system, s, given)
     check_frequency_range(s)
     integration = integration_settings(args, config)
     options = integration_options(integration)
-    if not args.step > 0:
-        raise ValueError(f"--step got {args.step!r}; expected a number > 0 (dimensionless Ω step)")
+    step = _step(args, config.system)
     if args.chunk < 1:
         raise ValueError(f"--chunk got {args.chunk!r}; expected an integer >= 1")
-    grid = frequency_grid(s["omega_min"], s["omega_max"], args.step, args.direction)
+    grid = frequency_grid(s["omega_min"], s["omega_max"], step, args.direction)
     out = prepare_output_dir(args.out)
     args.interrupt_hint = f"the finished points are saved in '{out}'; rerun with --resume to continue"
     inputs = _inputs(config, grid, integration, args.direction)
@@ -108,21 +175,21 @@ def _cmd(args) -> int:
         progress.stream.write(f"sweep: resuming after {state['done']}/{total} finished points\n")
     elif not args.quiet and not args.resume and (out / STATE_FILE).is_file():
         progress.stream.write(f"sweep: replacing the sweep saved in '{out}' (--resume would continue it)\n")
+    run_chunk = _observable_chunk if physical else _pair_chunk
     while state["done"] < total:
         part = grid[state["done"] : state["done"] + chunk]
-        n = len(part)
-        padded = np.concatenate([part, np.full(chunk - n, part[-1])])  # one compiled shape for every chunk
         y0 = None if state["y"] is None else np.asarray(state["y"], float)
-        res = sequential_sweep(config.system, padded, y0, options=options)
-        state["rows"] += res.rows()[:n]
-        state["poincare"] += np.asarray(res.poincare[:n]).tolist()
-        state["y"] = np.asarray(res.y_final[n - 1]).tolist()
-        state["done"] += n
-        _save(out, inputs, state)
+        rows, poincare, state["y"] = run_chunk(config.system, part, y0, options, chunk)
+        state["rows"] += rows
+        state["poincare"] += poincare
+        state["done"] += len(part)
+        _save(out, inputs, state, list(state["rows"][0]) if physical else CSV_COLUMNS)
         progress(state["done"], total)
-    sweep_figure(
-        _plotted(state), out / "sweep.png", direction=args.direction, title=f"{config.source}: sweep {args.direction}"
-    )
+    title = f"{config.source}: sweep {args.direction}"
+    if physical:
+        observable_sweep_figure(state["rows"], out / "sweep.png", direction=args.direction, title=title)
+    else:
+        sweep_figure(_plotted(state), out / "sweep.png", direction=args.direction, title=title)
     n_bad = sum(str(r["ok"]) not in ("1", "True") for r in state["rows"])
     print(f"sweep: {total} points ({n_bad} failed) -> {out / 'sweep.csv'}")
     return 0 if n_bad == 0 else 1
@@ -132,20 +199,31 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "sweep",
         help="sequential frequency sweep by time integration (CSV + plot, resumable)",
-        description="Sequential sweep over the dimensionless mesh frequency Ω by time integration; "
-        "each Ω starts from the end state of the previous one. Results are written after every "
-        "--chunk points; --resume continues an interrupted run in the same --out.",
+        description="Sequential sweep over the mesh frequency by time integration; each frequency "
+        "starts from the end state of the previous one. The range is the dimensionless Ω "
+        "(--omega-min/--omega-max, --step) or, for models with physical scales (geared rotors, "
+        "[physical] or [scales] configs), the mesh frequency in Hz (--hz-min/--hz-max, --hz-step). "
+        "Geared rotors report the dynamic mesh force [N], bearing reactions and DTE per point. "
+        "Results are written after every --chunk points; --resume continues an interrupted run "
+        "in the same --out.",
     )
     add_config_argument(p)
     add_out_argument(p)
     add_table_arguments(
         p,
         "solver",
-        {"--omega-min": "omega_min", "--omega-max": "omega_max"},
-        "frequency range (dimensionless Ω = ω/ωn)",
+        {"--omega-min": "omega_min", "--omega-max": "omega_max", "--hz-min": "hz_min", "--hz-max": "hz_max"},
+        "frequency range (dimensionless Ω = ω/ωn, or mesh frequency in Hz where the model has physical scales)",
     )
     p.add_argument("--direction", choices=("up", "down"), default="up", help="sweep direction (default up)")
-    p.add_argument("--step", type=float, default=0.01, help="step of the dimensionless frequency Ω (default 0.01)")
+    p.add_argument("--step", type=float, default=None, help="step of the dimensionless frequency Ω (default 0.01)")
+    p.add_argument(
+        "--hz-step",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="step of the mesh frequency [Hz] (models with physical scales; replaces --step)",
+    )
     p.add_argument(
         "--chunk", type=int, default=10, help="points per compiled call: results are saved after each (default 10)"
     )
