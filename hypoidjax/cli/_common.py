@@ -121,6 +121,15 @@ def check_frequency_range(s: dict) -> None:
         )
 
 
+def check_hz_range(s: dict) -> None:
+    """``hz_min < hz_max`` where both are given, or a message naming the options and config keys."""
+    lo, hi = s.get("hz_min"), s.get("hz_max")
+    if lo is not None and hi is not None and not hi > lo:
+        raise ValueError(
+            f"--hz-min / --hz-max (config [solver] hz_min, hz_max) got {lo!r}, {hi!r}; expected hz_min < hz_max"
+        )
+
+
 def has_mesh_observables(config) -> bool:
     """Whether the config's system reports physical observables with the mesh force and
     deflection (the geared rotor, the drivelines): ``sweep`` and ``simulate`` then report SI

@@ -33,6 +33,7 @@ from ._common import (
     add_quiet_argument,
     add_table_arguments,
     check_frequency_range,
+    check_hz_range,
     frequency_from_hz,
     has_mesh_observables,
     table_values,
@@ -157,6 +158,7 @@ def _cmd(args) -> int:
     physical = has_mesh_observables(config)
     given = table_values(args, "solver")
     s = config.settings("solver", given)
+    check_hz_range(s)
     _frequency_range(config.system, s, given)
     check_frequency_range(s)
     integration = integration_settings(args, config)
