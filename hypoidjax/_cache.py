@@ -8,6 +8,11 @@ when its entry exists from an earlier process but is compiled again, the jax/jax
 combination rejects cached executables and the status says so. ``HYPOIDJAX_NO_CACHE=1`` or
 ``path=False`` leaves the cache off. [`hypoidjax.cache_status`][] reports the hits and
 writes seen so far (from ``jax.monitoring`` events).
+
+With the cache on, the continuation loop and the bifurcation locator are also stored as traced
+programs (`jax.export` artefacts, in ``programs/`` of the cache directory), so that a later
+process of the same package version skips the Python trace and lowering as well
+(`compiled_program`).
 """
 
 import os
@@ -23,7 +28,7 @@ _EVENTS = {
     "/jax/compilation_cache/cache_hits": "hits",
     "/jax/compilation_cache/cache_misses": "writes",
 }
-_COUNTS = {"requests": 0, "hits": 0, "writes": 0}
+_COUNTS = {"requests": 0, "hits": 0, "writes": 0, "programs_read": 0, "programs_written": 0}
 _STATE: dict = {"enabled": False, "path": None, "listening": False}
 
 #: Computations compiling faster than this are not stored (eager primitives, tiny helpers).
@@ -119,3 +124,150 @@ def cache_status() -> dict:
     out = {"enabled": _STATE["enabled"], "path": _STATE["path"], **_COUNTS}
     out["entries"] = _entries(pathlib.Path(_STATE["path"])) if _STATE["path"] else 0
     return out
+
+
+# The persistent cache stores compiled executables, but a new process must still trace and lower
+# the Python program (several seconds for a branch with stability and the bifurcation locator)
+# before it can look one up. With the cache on, `compiled_program` also stores the lowered
+# program itself (a `jax.export` artefact) under a key of everything that shapes it: the static
+# part of the arguments, the shapes and dtypes of their arrays, the versions of jax and the
+# libraries traced into it, and the source of this package. A later process deserialises it and
+# compiles it through the persistent cache, skipping the trace. Arguments holding a class or a
+# function from outside this package (a user's system) are never stored: their source is not in
+# the key, so they are traced as usual.
+
+_TRUSTED = frozenset(
+    "hypoidjax equinox jax jaxlib jaxtyping numpy optimistix lineax diffrax optax "
+    "builtins collections functools types typing enum copyreg _operator".split()
+)
+_PROGRAMS: dict = {}
+_SOURCE_HASH: list = []
+
+
+class _Slot:
+    """Stands for an array leaf in a stored output template."""
+
+
+class _ForeignCode(Exception):
+    pass
+
+
+class _KeyPickler:
+    """Pickles the static part of the arguments; refuses classes and functions from outside `_TRUSTED`."""
+
+    def __init__(self):
+        import io
+        import pickle
+
+        buf = io.BytesIO()
+
+        class P(pickle.Pickler):
+            def reducer_override(self, obj):
+                for o in (obj, type(obj)):
+                    mod = getattr(o, "__module__", None) if isinstance(o, type) or callable(o) else None
+                    if mod is not None and mod.split(".", 1)[0] not in _TRUSTED:
+                        raise _ForeignCode(mod)
+                return NotImplemented
+
+        self.buf, self.pickler = buf, P(buf, protocol=4)
+
+    def dumps(self, obj) -> bytes:
+        self.pickler.dump(obj)
+        return self.buf.getvalue()
+
+
+def _source_hash() -> str:
+    """SHA-256 of this package's Python sources and the versions of what they trace."""
+    if not _SOURCE_HASH:
+        import hashlib
+        from importlib import metadata
+
+        h = hashlib.sha256()
+        root = pathlib.Path(__file__).parent
+        for p in sorted(root.rglob("*.py")):
+            h.update(str(p.relative_to(root)).encode())
+            h.update(p.read_bytes())
+        for dist in ("jax", "jaxlib", "equinox", "optimistix", "lineax", "diffrax", "numpy"):
+            try:
+                h.update(f"{dist}={metadata.version(dist)}".encode())
+            except metadata.PackageNotFoundError:
+                h.update(dist.encode())
+        h.update(f"{jax.default_backend()} x64={jax.config.jax_enable_x64}".encode())
+        _SOURCE_HASH.append(h.hexdigest())
+    return _SOURCE_HASH[0]
+
+
+def _program_key(name: str, args) -> str | None:
+    """Key of `args` for program `name`, or None when they hold code from outside the package."""
+    import hashlib
+
+    import equinox as eqx
+
+    dyn, static = eqx.partition(args, eqx.is_array)
+    leaves = jax.tree_util.tree_leaves(dyn)
+    avals = [(tuple(x.shape), str(x.dtype), bool(getattr(x, "weak_type", False))) for x in leaves]
+    try:
+        blob = _KeyPickler().dumps((name, static, avals))
+    except _ForeignCode:
+        return None
+    except Exception:  # anything unpicklable (a lambda, a closure): not stored
+        return None
+    return hashlib.sha256(_source_hash().encode() + blob).hexdigest()[:40]
+
+
+def compiled_program(fn, args: tuple, name: str):
+    """`fn` (an `eqx.filter_jit` function) compiled for `args`, through the program store when on.
+
+    **Returns:** ``(call, stored)``: `call(*args_like)` runs the compiled program on arguments of
+    the same structure; `stored` is ``"hit"`` (read back, no trace), ``"written"``, or ``None``
+    (the store is off or the arguments cannot be keyed).
+    """
+    import pickle
+
+    import equinox as eqx
+
+    key = _program_key(name, args) if _STATE["enabled"] else None
+    if key is None:
+        return fn.lower(*args).compile(), None
+    if key in _PROGRAMS:
+        return _PROGRAMS[key], "hit"
+    folder = pathlib.Path(_STATE["path"]) / "programs"
+    path = folder / f"{name}-{key}.bin"
+    dyn, static = eqx.partition(args, eqx.is_array)
+    leaves, treedef = jax.tree_util.tree_flatten(dyn)
+    stored = None
+    try:
+        exported, template = pickle.loads(path.read_bytes())
+        exported = jax.export.deserialize(bytearray(exported))
+        stored = "hit"
+    except Exception:  # absent, truncated, from another version: trace it
+        box = {}
+
+        def flat(*lv):
+            out = fn(*eqx.combine(jax.tree_util.tree_unflatten(treedef, lv), static))
+            box["template"] = jax.tree_util.tree_map(lambda x: _Slot() if eqx.is_array(x) else x, out)
+            return [x for x in jax.tree_util.tree_leaves(out) if eqx.is_array(x)]
+
+        exported = jax.export.export(jax.jit(flat))(*leaves)
+        template = box["template"]
+        try:
+            blob = pickle.dumps((exported.serialize(), template), protocol=4)
+            folder.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".tmp{os.getpid()}")
+            tmp.write_bytes(blob)
+            os.replace(tmp, path)
+            stored = "written"
+        except Exception:  # an unwritable cache or an unserialisable program: run it unstored
+            stored = None
+    compiled = jax.jit(exported.call).lower(*leaves).compile()
+
+    def call(*a):
+        lv = jax.tree_util.tree_leaves(eqx.filter(a, eqx.is_array))
+        it = iter(compiled(*lv))
+        slot = lambda x: isinstance(x, _Slot)
+        return jax.tree_util.tree_map(lambda x: next(it) if slot(x) else x, template, is_leaf=slot)
+
+    _PROGRAMS[key] = call
+    if stored is not None:
+        _COUNTS["programs_read" if stored == "hit" else "programs_written"] += 1
+    return call, stored

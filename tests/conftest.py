@@ -44,6 +44,7 @@ SLOW = (
     "tests/test_sweeps.py::test_duffing_hysteresis_up_down",
     "tests/test_validation.py::test_failed_corrector_ends_branch_with_code_and_keeps_points",
     "tests/test_hbm_vs_ni.py::test_subharmonic_hbm_matches_ni",
+    "tests/test_continuation.py::test_stored_programs_skip_the_trace_and_give_the_same_branch",
 )
 
 

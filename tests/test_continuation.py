@@ -115,3 +115,37 @@ def test_compilation_cache_is_written_then_reused_or_says_why_not(tmp_path):
     assert second["reused"] is True or "rejects" in second["message"]
     off = _probe({**env, "HYPOIDJAX_NO_CACHE": "1"})
     assert off["enabled"] is False and "HYPOIDJAX_NO_CACHE" in off["message"]
+
+
+_PROGRAM = """
+import json, sys
+import numpy as np
+import hypoidjax as hj
+hj.enable_compilation_cache()
+system = hj.Duffing() if sys.argv[1] == "package" else type("Mine", (hj.Duffing,), {})()
+b, _ = hj.timed_continuation(system, 0.5, 2.0, harmonics=1, samples=16, max_points=200)
+s = hj.cache_status()
+print(json.dumps({"read": s["programs_read"], "written": s["programs_written"],
+                  "rms": np.asarray(b.rms)[: len(b)].tolist(), "folds": [float(p.omega) for p in b.bifurcations()]}))
+"""
+
+
+def _program(env, which):
+    out = subprocess.run(
+        [sys.executable, "-c", _PROGRAM, which], env={**os.environ, **env}, capture_output=True, text=True, timeout=600
+    )
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_stored_programs_skip_the_trace_and_give_the_same_branch(tmp_path):
+    """A second process reads the traced loop and locator back; a user's class is never stored."""
+    env = {"HYPOIDJAX_CACHE_DIR": str(tmp_path), "HYPOIDJAX_NO_CACHE": ""}
+    first = _program(env, "package")
+    assert (first["read"], first["written"]) == (0, 2)
+    second = _program(env, "package")
+    assert (second["read"], second["written"]) == (2, 0)
+    assert second["rms"] == first["rms"] and second["folds"] == first["folds"] and len(first["folds"]) == 2
+    mine = _program(env, "user")
+    assert (mine["read"], mine["written"]) == (0, 0)
+    assert np.allclose(mine["rms"], first["rms"], rtol=0, atol=1e-12)

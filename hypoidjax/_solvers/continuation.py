@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Complex, Float, Int
 
+from .._cache import compiled_program
 from .._fourier import basis
 from .._results import RESULTS
 from .._system import AbstractSystem
@@ -696,12 +697,12 @@ def _run(p: dict, times: dict | None) -> Branch:
         branch = _continue(*args, opts)
     else:
         t0 = time.perf_counter()
-        loop = _continue.lower(*args, opts).compile()
+        loop, _ = compiled_program(_continue, (*args, opts), "continue")
         if finish["locate"]:
             hb = args[1]
             u = jnp.zeros(args[5].size + 1)
             lopts = _locate_opts(hb, opts, finish["omega_tol"])
-            locate_fn = _locate.lower(system, hb, u, u, jnp.asarray(0), lopts).compile()
+            locate_fn, _ = compiled_program(_locate, (system, hb, u, u, jnp.asarray(0), lopts), "locate")
         t1 = time.perf_counter()
         branch = jax.block_until_ready(loop(*args, opts))
         t2 = time.perf_counter()
