@@ -55,7 +55,8 @@ def observed_steady_state(system, omega, y0, options):
 
     **Returns:** ``(state, statistics, period, impact, poincare)``: the
     [`hypoidjax.SteadyState`][]; ``{observable: {mean, rms, peak, max, min, amplitudes}}`` in
-    SI (amplitudes of the first 8 mesh harmonics); the detected period code (0: aperiodic);
+    SI (amplitudes of the first 8 mesh harmonics); the period code (0: aperiodic) detected from
+    the Poincaré points below, each column scaled by its largest magnitude;
     the impact class code of the mesh deflection δ - e0 against the half backlash (0 when the
     system has no ``mesh`` component); ``(n_record, 2)``: δ - e0 [m] and its rate [m/s] at
     mesh phase 0 of every recorded period.
@@ -92,4 +93,6 @@ def _observed(system, omega, y0, n_transient, options):
     else:
         x = jax.vmap(lambda t, y: system.observables(t, y[: system.ndof], y[system.ndof :], omega))(ss.t, ss.y)
         impact = impact_class(x["mesh_deflection"], b)
-    return ss, record_statistics(system, ss), detect_period(ss.strobe), impact, poincare
+    # the mesh coordinate's period: the free rotation of the chain may drift in the full state
+    period = detect_period(poincare / jnp.max(jnp.abs(poincare), axis=0))
+    return ss, record_statistics(system, ss), period, impact, poincare
