@@ -3,7 +3,7 @@
 import sys
 import time
 
-import jax.numpy as jnp
+import jax
 
 
 class Progress:
@@ -138,8 +138,8 @@ def has_mesh_observables(config) -> bool:
     fn = getattr(system, "observables", None)
     if fn is None:
         return False
-    q = jnp.zeros(system.ndof)
-    return {"mesh_force", "mesh_deflection"} <= set(fn(0.0, q, q, 1.0))
+    q = jax.ShapeDtypeStruct((system.ndof,), float)
+    return {"mesh_force", "mesh_deflection"} <= set(jax.eval_shape(fn, 0.0, q, q, 1.0))
 
 
 def frequency_from_hz(system, hz: float, flag: str) -> float:

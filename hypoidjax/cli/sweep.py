@@ -95,8 +95,9 @@ def _plotted(state):
     )
 
 
-def _pair_chunk(system, part, y0, options, chunk):
-    """Rows, Poincaré points and end state of the points `part` of the dimensionless pair."""
+def _pair_chunk(system, part, y0, options, chunk, on_point):
+    """Rows, Poincaré points and end state of the points `part` of the dimensionless pair (one
+    compiled scan; `on_point` is not called)."""
     from .. import sequential_sweep
 
     n = len(part)
@@ -123,17 +124,18 @@ def observable_row(system, omega, stats, period, impact, ok) -> dict:
     return row | {"period": period_label(period), "impact": IMPACT_NAMES[int(impact)], "ok": bool(ok)}
 
 
-def _observable_chunk(system, part, y0, options, chunk):
-    """The same for a system with observables, one compiled steady state per point; after a
-    failed point the next starts from the last good state."""
+def _observable_chunk(system, part, y0, options, chunk, on_point):
+    """The same for a system with observables, one compiled steady state per point, calling
+    ``on_point(k)`` after the k-th; after a failed point the next starts from the last good state."""
     rows, poincare, y = [], [], y0
-    for omega in part:
+    for k, omega in enumerate(part, 1):
         ss, stats, period, impact, pts = observed_steady_state(system, float(omega), y, options)
         ok = bool(ss.ok)
         rows.append(observable_row(system, float(omega), stats, period, impact, ok))
         poincare.append(np.asarray(pts).tolist())
         if ok:
             y = np.asarray(ss.y_final)
+        on_point(k)
     return rows, poincare, None if y is None else np.asarray(y).tolist()
 
 
@@ -181,7 +183,12 @@ def _cmd(args) -> int:
     while state["done"] < total:
         part = grid[state["done"] : state["done"] + chunk]
         y0 = None if state["y"] is None else np.asarray(state["y"], float)
-        rows, poincare, state["y"] = run_chunk(config.system, part, y0, options, chunk)
+
+        def on_point(k, done=state["done"]):  # the last point's line comes after the save
+            if done + k < total:
+                progress(done + k, total)
+
+        rows, poincare, state["y"] = run_chunk(config.system, part, y0, options, chunk, on_point)
         state["rows"] += rows
         state["poincare"] += poincare
         state["done"] += len(part)
