@@ -374,10 +374,10 @@ def grid_search(
 def _point_value_grad(system, hb, x0, omega, measure, dof, observable):
     def f(s):
         sol = solve_periodic(s, omega, hb, x0)
-        return response(s, hb, sol.coeffs, sol.omega, measure, dof=dof, observable=observable), sol
+        return response(s, hb, sol.unknowns, sol.omega, measure, dof=dof, observable=observable), sol
 
     (v, sol), g = eqx.filter_value_and_grad(f, has_aux=True)(system)
-    return v, g, sol.converged, sol.coeffs
+    return v, g, sol.converged, sol.unknowns
 
 
 def band_peak_objective(
@@ -397,9 +397,12 @@ def band_peak_objective(
     Each call continues the branch over the band (`continuation_kwargs` go to
     [`hypoidjax.continuation`][]; e.g. `harmonics`), takes its largest response, refines the
     peak frequency by parabolic steps of fixed-Ω solves started from the best point, and
-    differentiates the peak value at the refined Ω by the implicit function theorem. By
-    Danskin's theorem that fixed-Ω derivative is the derivative of the maximum over the
-    branch, also where the maximum sits at a kink of the piecewise-smooth branch.
+    differentiates the peak value at the refined Ω by the implicit function theorem. Where the
+    maximum is a smooth extremum that fixed-Ω derivative is the derivative of the maximum
+    (Danskin's theorem). Where it sits at a corner of the branch (contact loss begins there),
+    the solution at that Ω is only one-sidedly differentiable and the gradient is a descent
+    direction at best: [`hypoidjax.optimise_design`][]'s line search accepts a step only if
+    the re-solved objective falls.
     `branch_range` is the continuation's range (default the band), for bands whose lower
     end lies where the linear start guess does not converge. If the start fails anyway (a
     design whose response at the range's lower end is already large, so Newton from the

@@ -252,15 +252,18 @@ def solve_periodic(system: AbstractSystem, omega, hb, x0=None, **solve_kwargs):
 
     The Newton solve sees no tangents; the coefficients returned are attached to the system's
     leaves and to Ω by the implicit function theorem on the residual, with the structured AFT
-    Jacobian ``∂R/∂X`` of `hb.linearise`. **Returns** an [`hypoidjax.HBMSolution`][] (check
-    `converged` before using the derivative: at an unconverged point it is meaningless).
+    Jacobian ``∂R/∂X`` of `hb.linearise`. **Returns** an [`hypoidjax.HBMSolution`][] whose
+    `unknowns` (pass these to [`hypoidjax.response`][]) and `coeffs` (every DOF) both carry
+    the derivatives; check `converged` before using them (at an unconverged point they are
+    meaningless).
     """
     omega = jnp.asarray(omega, float)
     sc = nondifferentiable(system)
     x0c = None if x0 is None else jax.lax.stop_gradient(jnp.asarray(x0, float))
     sol = solve_hbm(sc, jax.lax.stop_gradient(omega), hb, x0c, **solve_kwargs)
-    x = implicit_periodic(system, hb, sol.coeffs, omega)
-    return eqx.tree_at(lambda s: (s.coeffs, s.omega), sol, (x, omega))
+    x = implicit_periodic(system, hb, sol.unknowns, omega)
+    coeffs = hb.full_coeffs(system, x, omega)
+    return eqx.tree_at(lambda s: (s.coeffs, s.unknowns, s.omega), sol, (coeffs, x, omega))
 
 
 def implicit_periodic(system: AbstractSystem, hb, x, omega):
@@ -649,9 +652,12 @@ def sensitivity_report(
       (solved from the branch point nearest in Ω when `omega_range` is given, else from the
       linear start).
     - `omega_range`: ``(Ω_min, Ω_max)`` of a continued branch whose resonance peak
-      (``"peak"``: the largest `measures[0]`, value by Danskin at the refined maximum and, where
-      the peak's defining system is smooth, its frequency) and located folds and
-      period-doubling points (their Ω and `measures[0]`) are differentiated.
+      (``"peak"``: the largest `measures[0]` and its frequency, through the peak's defining
+      system) and located folds and period-doubling points (their Ω and `measures[0]`) are
+      differentiated. A peak at a contact-loss corner of the branch (no smooth extremum: the
+      defining system has no root) gets ``smooth: False`` in the summary: its frequency is not
+      differentiated and its value's row holds the fixed-Ω derivative at the best branch
+      point, which is not the peak's derivative.
     - `harmonics`: R of the harmonic balance; `kinds`: which branch responses.
     - `params`: leaf selection as in [`hypoidjax.sensitivities`][] (default every float leaf).
 
@@ -693,7 +699,7 @@ def sensitivity_report(
 
             def fixed(s, w=w, m=m, x=sol0.coeffs):
                 sol = solve_periodic(s, w, hb, x)
-                return response(s, hb, sol.coeffs, sol.omega, m, dof=dof, observable=observable)
+                return response(s, hb, sol.unknowns, sol.omega, m, dof=dof, observable=observable)
 
             record(f"{m}@{w:g}", fixed)
     if branch is None or not int(branch.n_points):
@@ -706,22 +712,32 @@ def sensitivity_report(
         summary["responses"]["peak_branch_point"] = {"omega": float(w0)}
         pk = resonance_peak(system, hb, x0, w0, tau, m0, **rk)
         if bool(pk.converged):
-            xs, ws = pk.x.reshape(hb.unknown_shape(system)), pk.omega
             record(f"peak_{m0}", lambda s: resonance_peak(s, hb, x0, w0, tau, m0, **rk).value)
             record("peak_omega", lambda s: resonance_peak(s, hb, x0, w0, tau, m0, **rk).omega)
+            for name in (f"peak_{m0}", "peak_omega"):
+                summary["responses"][name].update(smooth=True, derivative="exact")
         else:
-            # Nonsmooth peak (a kink of the sampled branch): Danskin at the best branch point.
+            # The peak sits at a corner of the branch (contact loss begins or ends there), not
+            # at a smooth extremum: dA/ds jumps there instead of vanishing, so the peak's
+            # defining system has no root. The peak value is then a function of the corner's
+            # frequency, which moves with the parameters by the grazing condition; the solution
+            # at the fixed corner frequency is itself only one-sidedly differentiable (the
+            # corner passes through it), so Danskin's theorem does not apply and the fixed-Ω
+            # derivative below is not the peak's derivative. It is recorded, and flagged.
             xs, ws = sol.coeffs, w0
-            summary["responses"]["peak_omega"] = {
-                "value": float(w0),
-                "note": "peak's defining system not smooth here (kink of the branch); frequency not differentiated",
-            }
+            note = (
+                "peak at a contact-loss corner of the branch, not a smooth extremum: the defining system "
+                "has no root, the frequency is not differentiated and the value's derivative is the "
+                "fixed-Ω derivative at the best branch point, not the derivative of the peak"
+            )
+            summary["responses"]["peak_omega"] = {"value": float(w0), "smooth": False, "note": note}
 
-            def danskin(s):
+            def fixed_at_corner(s):
                 q = solve_periodic(s, ws, hb, xs)
-                return response(s, hb, q.coeffs, q.omega, m0, **rk)
+                return response(s, hb, q.unknowns, q.omega, m0, **rk)
 
-            record(f"peak_{m0}", danskin)
+            record(f"peak_{m0}", fixed_at_corner)
+            summary["responses"][f"peak_{m0}"].update(smooth=False, derivative="not exact", note=note)
     for kind in kinds:
         if kind == "peak":
             continue
