@@ -1,11 +1,20 @@
 """hypoidjax: differentiable nonlinear dynamics of drivelines with a hypoid gear pair."""
 
 import importlib.metadata
+import os
 
 import jax
 
 
 jax.config.update("jax_enable_x64", True)
+# Synchronous dispatch on CPU: with asynchronous dispatch, a Python loop of jitted calls whose
+# programs contain host callbacks (equinox's runtime checks inside diffrax's and optimistix's
+# loops) can deadlock in `block_until_ready` with every thread asleep (jax-ml/jax#25861; seen
+# here in a sweep of `steady_state` calls). Our programs are large compiled loops, so nothing
+# is lost. Set HYPOIDJAX_ASYNC_DISPATCH=1 to keep JAX's default; it has no effect once the CPU
+# backend has started.
+if os.environ.get("HYPOIDJAX_ASYNC_DISPATCH", "") in ("", "0"):
+    jax.config.update("jax_cpu_enable_async_dispatch", False)
 
 # Components (chapters 5-7)
 from ._cache import cache_status as cache_status, enable_compilation_cache as enable_compilation_cache

@@ -15,6 +15,8 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # several xdist workers at once, and a cache write from one worker aborted another (seen in
 # the slow suite). The cache's own test turns it back on in a subprocess with its own folder.
 os.environ.setdefault("HYPOIDJAX_NO_CACHE", "1")
+# Synchronous CPU dispatch before jax starts its backend (hypoidjax's import sets it as well).
+os.environ.setdefault("JAX_CPU_ENABLE_ASYNC_DISPATCH", "false")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
