@@ -210,8 +210,8 @@ def test_autodiff_jacobian_matches_finite_differences(baseline_branch):
 
 
 def test_harmonic_count_convergence(baseline_branch):
-    b8 = hj.continuation(hj.preset("ch3-baseline"), 0.2, 2.5, harmonics=8)
-    b32 = hj.continuation(hj.preset("ch3-baseline"), 0.3, 1.0, harmonics=32)
+    b8 = hj.continuation(hj.preset("ch3-baseline"), 0.2, 2.5, harmonics=8, stability=False)
+    b32 = hj.continuation(hj.preset("ch3-baseline"), 0.3, 1.0, harmonics=32, stability=False)
     peaks = [float(np.max(np.asarray(b.rms[: len(b)]))) for b in (b8, baseline_branch, b32)]
     tps = [np.array(b.turning_points()[:4]) for b in (b8, baseline_branch, b32)]
     assert abs(peaks[1] - peaks[2]) < abs(peaks[0] - peaks[2]) + 1e-4
