@@ -35,6 +35,7 @@ from . import (
     ch7_propshaft_modes,
     design_damping,
     sensitivity_ch3,
+    sensitivity_rotor,
 )
 
 
@@ -61,6 +62,7 @@ STUDIES: tuple[ModuleType, ...] = (
     ch7_propshaft_modes,
     ch7_propshaft_coupling,
     sensitivity_ch3,
+    sensitivity_rotor,
     design_damping,
 )
 
