@@ -256,14 +256,14 @@ def test_sweep_resume_skips_finished_points_and_matches_an_unbroken_run(tmp_path
 def test_frequency_bounds_in_hz_and_their_precedence(tmp_path, capsys, no_compute):
     from types import SimpleNamespace
 
-    from hypoidjax.cli.frf import _frequency_range
+    from hypoidjax.cli._common import frequency_range
 
     system = SimpleNamespace(hz_to_omega=lambda f: f / 100.0)
     s = {"hz_min": 200.0, "hz_max": 300.0, "omega_min": 0.2, "omega_max": 2.5}
-    _frequency_range(system, s, {})  # the config's Hz bounds replace the default Ω bounds
+    frequency_range(system, s, {})  # the config's Hz bounds replace the default Ω bounds
     assert (s["omega_min"], s["omega_max"]) == (2.0, 3.0)
     s = {"hz_min": 200.0, "hz_max": 300.0, "omega_min": 1.5, "omega_max": 2.5}
-    _frequency_range(system, s, {"omega_min": 1.5})  # a typed Ω bound wins over the config's Hz bound
+    frequency_range(system, s, {"omega_min": 1.5})  # a typed Ω bound wins over the config's Hz bound
     assert (s["omega_min"], s["omega_max"]) == (1.5, 3.0)
     assert main(["frf", "ch3-baseline", "--out", str(tmp_path), "--hz-min", "100"]) == 2
     line = _one_error_line(capsys)

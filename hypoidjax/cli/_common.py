@@ -112,6 +112,26 @@ def cache_record(start: dict | None) -> dict | None:
     return {**start, "activity": cache_status()}
 
 
+def frequency_range(system, s: dict, given: dict) -> None:
+    """Set ``omega_min``/``omega_max`` from ``hz_min``/``hz_max`` where those are given (a bound
+    typed on the command line wins over the config's bound in the other unit)."""
+    from ..io.tables import hz_to_frequency
+
+    for key, target in (("hz_min", "omega_min"), ("hz_max", "omega_max")):
+        if s.get(key) is None or (given.get(target) is not None and given.get(key) is None):
+            continue
+        to_omega = hz_to_frequency(system)
+        if to_omega is None:
+            flag = "--" + key.replace("_", "-")
+            raise ValueError(
+                f"{flag} / config key 'solver.{key}' needs a model with physical scales ([physical], [scales] or "
+                "a geared rotor); give --omega-min/--omega-max instead"
+            )
+        if not s[key] > 0:
+            raise ValueError(f"--{key.replace('_', '-')} / config key 'solver.{key}' got {s[key]!r}; expected > 0 Hz")
+        s[target] = to_omega(s[key])
+
+
 def check_frequency_range(s: dict) -> None:
     """``0 < omega_min < omega_max``, or a message naming the options and config keys."""
     if not s["omega_max"] > s["omega_min"] > 0:

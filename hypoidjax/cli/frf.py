@@ -18,6 +18,7 @@ from ._common import (
     add_table_arguments,
     cache_record,
     check_frequency_range,
+    frequency_range,
     table_values,
 )
 
@@ -81,26 +82,6 @@ def _peak(branch, scales) -> dict | None:
     return peak
 
 
-def _frequency_range(system, s: dict, given: dict) -> None:
-    """Set ``omega_min``/``omega_max`` from ``hz_min``/``hz_max`` where those are given (a bound
-    typed on the command line wins over the config's bound in the other unit)."""
-    from ..io.tables import hz_to_frequency
-
-    for key, target in (("hz_min", "omega_min"), ("hz_max", "omega_max")):
-        if s.get(key) is None or (given.get(target) is not None and given.get(key) is None):
-            continue
-        to_omega = hz_to_frequency(system)
-        if to_omega is None:
-            flag = "--" + key.replace("_", "-")
-            raise ValueError(
-                f"{flag} / config key 'solver.{key}' needs a model with physical scales ([physical], [scales] or "
-                "a geared rotor); give --omega-min/--omega-max instead"
-            )
-        if not s[key] > 0:
-            raise ValueError(f"--{key.replace('_', '-')} / config key 'solver.{key}' got {s[key]!r}; expected > 0 Hz")
-        s[target] = to_omega(s[key])
-
-
 def _check_settings(s: dict) -> None:
     import hypoidjax as hj
 
@@ -145,7 +126,7 @@ def run_frf(spec: str, out, *, given: dict | None = None, cache: dict | None = N
     system, note = _solved_system(config)
     given = given or {}
     s = config.settings("solver", given)
-    _frequency_range(system, s, given)
+    frequency_range(system, s, given)
     _check_settings(s)
     physical = has_observables(system)
     out = prepare_output_dir(out)

@@ -35,6 +35,7 @@ from ._common import (
     check_frequency_range,
     check_hz_range,
     frequency_from_hz,
+    frequency_range,
     has_mesh_observables,
     table_values,
 )
@@ -109,7 +110,7 @@ def _pair_chunk(system, part, y0, options, chunk, on_point):
 def observable_row(system, omega, stats, period, impact, ok) -> dict:
     """One ``sweep.csv`` row of a system with observables (SI; columns as ``branch.csv``)."""
     from .. import IMPACT_NAMES, period_label
-    from ..io.tables import STATISTICS, _column, observable_unit
+    from ..io.tables import STATISTICS, column_name, observable_unit
 
     mf = stats["mesh_force"]
     row = {
@@ -120,7 +121,7 @@ def observable_row(system, omega, stats, period, impact, ok) -> dict:
     }
     for name in sorted(stats):
         unit = observable_unit(system, name)
-        row.update({_column(name, k, unit): float(stats[name][k]) for k in STATISTICS})
+        row.update({column_name(name, k, unit): float(stats[name][k]) for k in STATISTICS})
     return row | {"period": period_label(period), "impact": IMPACT_NAMES[int(impact)], "ok": bool(ok)}
 
 
@@ -154,14 +155,13 @@ def _cmd(args) -> int:
     from ..io.config import resolve_config
     from ..plotting.analysis import sweep_figure
     from ..plotting.rotor import observable_sweep_figure
-    from .frf import _frequency_range
 
     config = resolve_config(args.config)
     physical = has_mesh_observables(config)
     given = table_values(args, "solver")
     s = config.settings("solver", given)
     check_hz_range(s)
-    _frequency_range(config.system, s, given)
+    frequency_range(config.system, s, given)
     check_frequency_range(s)
     integration = integration_settings(args, config)
     options = integration_options(integration)

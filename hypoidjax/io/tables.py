@@ -66,7 +66,7 @@ def hz_to_frequency(system):
     return None
 
 
-def _column(name: str, stat: str, unit: str) -> str:
+def column_name(name: str, stat: str, unit: str) -> str:
     return f"{name}_{stat}_{unit.replace(' ', '')}"
 
 
@@ -106,7 +106,7 @@ def branch_table(branch, system, stats: dict | None = None) -> tuple[list[dict],
         for name in names:
             unit = observable_unit(system, name)
             for stat in STATISTICS:
-                col = _column(name, stat, unit)
+                col = column_name(name, stat, unit)
                 obs_cols.append(col)
                 units[col] = unit
         columns = ["omega", "mesh_frequency_hz", *COMMON_COLUMNS[1:], *obs_cols, *coeff_cols]
@@ -119,7 +119,7 @@ def branch_table(branch, system, stats: dict | None = None) -> tuple[list[dict],
             for name in names:
                 unit = observable_unit(system, name)
                 for stat in STATISTICS:
-                    row[_column(name, stat, unit)] = float(stats[name][stat][i])
+                    row[column_name(name, stat, unit)] = float(stats[name][stat][i])
             row.update({c: float(v) for c, v in zip(coeff_cols, d["coeffs"][i, :, dof])})
             rows.append(row)
         return rows, columns, units
