@@ -37,7 +37,13 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
     t0 = time.perf_counter()
     rows, summary = sensitivity_report(system, **s)
     seconds = time.perf_counter() - t0
-    write_csv(out / "sensitivities.csv", rows, ["response", "parameter", "value", "derivative", "normalised"])
+    # `exact` is 0 for a response without a derivative (a peak at a contact-loss corner).
+    exact = lambda r: summary["responses"].get(r["response"], {}).get("smooth", True)
+    write_csv(
+        out / "sensitivities.csv",
+        [{**r, "exact": exact(r)} for r in rows],
+        ["response", "parameter", "value", "derivative", "normalised", "exact"],
+    )
 
     # Independent check: every response re-solved from scratch at ζ ± h.
     h = 1e-6
