@@ -226,6 +226,44 @@ def test_rigid_supports_reproduce_the_torsional_pair():
         np.testing.assert_allclose(float(st["min"]) / b, float(xlow), rtol=2e-3, atol=2e-3)
 
 
+def _union(ranges, slack=1e-9):
+    out: list[list[float]] = []
+    for lo, hi in sorted(ranges):
+        if out and lo <= out[-1][1] + slack:
+            out[-1][1] = max(out[-1][1], hi)
+        else:
+            out.append([lo, hi])
+    return out
+
+
+@pytest.mark.slow
+def test_rigid_supports_branch_matches_the_pair_in_folds_and_stability():
+    """Through the contact-loss range: the same folds, unstable (saddle) ranges and peak DTE."""
+    rotor = rigid_soft_rotor()
+    t = TABLE_5_1
+    pair = hj.reduce_to_torsional(rotor.mesh, Ip=t["pinion_spin_inertia"], Ig=t["gear_spin_inertia"], Tp=25.0)
+    kw = dict(harmonics=8, samples=64, max_step_omega=0.01)
+    pb = hj.continuation(pair, 0.6, 1.4, **kw)
+    rb = hj.continuation(rotor, 0.6, 1.4, dof=rotor.dof("theta_pz"), **kw)
+    pf, rf = np.array(pb.turning_points()), np.array(rb.turning_points())
+    assert pf.size >= 2 and pf.size == rf.size, (pf, rf)
+    np.testing.assert_allclose(rf, pf, rtol=2e-3)
+    # unstable Ω ranges as a union (the rotor's near-neutral shaft modes may split a range
+    # into pieces of different kinds at the same Ω)
+    p_un, r_un = _union(pb.unstable_ranges()), _union(rb.unstable_ranges())
+    assert len(p_un) == len(r_un) >= 1, (p_un, r_un)
+    np.testing.assert_allclose(np.array(r_un), np.array(p_un), rtol=2e-3)
+    # the peak DTE: the pair's located peak against the rotor's (δ - e)/b solved at its Ω
+    b = float(rotor.mesh.backlash)
+    pk = pb.peak()
+    i = int(np.argmin(np.abs(np.asarray(rb.omega)[: len(rb)] - float(pk.omega))))
+    hb = hj.HarmonicBalance(8, 64)
+    sol = hj.solve_hbm(rotor, pk.omega, hb, rb.coeffs[i])
+    assert bool(sol.converged)
+    st = observable_statistics(rotor, hb, sol.coeffs, pk.omega)["mesh_deflection"]
+    np.testing.assert_allclose(float(st["rms"]) / b, float(pk.rms), rtol=2e-3)
+
+
 def _hbm_point(rotor, hz, start=None):
     w = rotor.hz_to_omega(hz)
     sol = hj.solve_hbm(rotor, w, HB, start)
