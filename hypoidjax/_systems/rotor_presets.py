@@ -14,7 +14,8 @@ bearings; everything else is a named parameter of [`table_5_1_rotor`][] with its
   6 µm (light): assumed (the text gives no TE for chapter 5). Away from resonance the dynamic
   mesh force is about ``k_m e0`` (60 N/µm), so the light case keeps contact there and loses it
   near the 115 Hz and 360 Hz resonances (linear estimate 300 and 170 N/µm).
-- **Half backlash** b = 50 µm (assumed; the heavy-load case never leaves contact).
+- **Half backlash** b = 50 µm (assumed; the heavy-load case keeps contact except briefly at
+  the peak of its main resonance near 114 Hz, where the least mesh force is about -280 N).
 - **Engine torque**: 400 N m (heavy: static mesh force ≈ 13.7 kN, static deflection ≈ 240 µm;
   the largest linear dynamic mesh force, ≈ 6 kN near 115 Hz, stays below it) and 25 N m
   (light: ≈ 0.86 kN, 15 µm). Assumed.
@@ -181,9 +182,9 @@ def _shaft(body: str, radial_to_axial: float, length_factor: float, elements_per
 def table_5_1_rotor(**overrides) -> GearedRotor:
     """The chapter 5 rotor of Table 5.1 with the assumed values of `DEFAULTS` overridden.
 
-    `load` = ``"heavy"`` (time-varying mesh stiffness 55-60 kN/mm, no contact loss) or
-    ``"light"`` (time-invariant mesh, contact loss and backlash); `bearings` = ``"ti"``
-    (roller-pass averaged) or ``"tv"`` (roller orbit, eq 5.9).
+    `load` = ``"heavy"`` (time-varying mesh stiffness 55-60 kN/mm, in contact except at the
+    peak of the main resonance) or ``"light"`` (time-invariant mesh, contact loss and
+    backlash); `bearings` = ``"ti"`` (roller-pass averaged) or ``"tv"`` (roller orbit, eq 5.9).
     """
     p = _params(overrides)
     mesh_keys = ("mesh_stiffness", "backlash", "pinion_mean_radius", "pressure_angle", "mesh_damping_ratio")
@@ -202,7 +203,7 @@ def table_5_1_rotor(**overrides) -> GearedRotor:
     return rotor_from_table(TABLE_5_1, mesh, supports, p)
 
 
-_LOAD_TEXT = {"heavy": "TV mesh 55-60 kN/mm, no contact loss", "light": "TI mesh, backlash"}
+_LOAD_TEXT = {"heavy": "TV mesh 55-60 kN/mm, contact kept off the main resonance peak", "light": "TI mesh, backlash"}
 _BEARING_TEXT = {"ti": "roller-pass averaged", "tv": "time-varying (roller orbit)"}
 
 ROTOR_PRESETS = {
