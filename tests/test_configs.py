@@ -105,3 +105,17 @@ def test_integration_table_feeds_sweep_and_simulate_under_the_command_line():
         opts = integration_options(s)
         assert opts.n_transient == 60 and float(opts.atol) == 1e-9
     assert config.settings("solver")["omega_min"] == 0.3  # the sweep range from [solver]
+
+
+@pytest.mark.slow
+def test_design_example_runs_optimize_and_improves(tmp_path):
+    """`hypoidjax optimize` on the shipped design config: files written, objective not worse."""
+    path = ROOT / "examples/configs/design_damping.toml"
+    out = tmp_path / "design"
+    assert main(["optimize", str(path), "--out", str(out), "--steps", "4", "--quiet"]) == 0
+    rec = json.loads((out / "optimum.json").read_text())
+    assert rec["objective"] <= rec["initial_objective"]
+    assert set(rec["optimum"]) == {"zeta", "rk"}
+    assert 0.01 <= rec["optimum"]["zeta"] <= 0.1 and 0.5 <= rec["optimum"]["rk"] <= 2.0
+    assert (out / "history.csv").read_text().splitlines()[0].startswith("iteration")
+    assert (out / "design.png").stat().st_size > 10_000

@@ -1,4 +1,4 @@
-"""``hypoidjax optimize CONFIG --out DIR``: gradient-based (optax) design against the peak response over a band.
+"""``hypoidjax optimize CONFIG --out DIR``: gradient-based design against the peak response over a band.
 
 Minimises the largest response measure over the period-1 branch in a frequency band plus
 optional linear cost penalties, over bounded scalar parameters
@@ -14,7 +14,7 @@ from the config's ``[design]`` table, each key overridable on the command line::
     measure = "rms"
     harmonics = 8
     steps = 20
-    learning_rate = 0.2
+    # learning_rate = 0.2             # optional: adam in the unconstrained coordinates instead
 
 Writes ``DIR/history.csv`` (one row per iteration), ``DIR/design.png`` (convergence and the
 before/after responses), ``DIR/optimum.json`` (the optimum, initial and final objective).
@@ -40,14 +40,14 @@ DEFAULTS = {
     "measure": "rms",
     "harmonics": 8,
     "steps": 20,
-    "learning_rate": 0.2,
+    "learning_rate": None,
 }
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "optimize",
-        help="optax design of bounded parameters against the peak response over a band",
+        help="gradient-based design of bounded parameters against the peak response over a band",
         description=__doc__.split("\n\n")[0],
     )
     p.add_argument(
@@ -80,7 +80,8 @@ def add_parser(subparsers) -> None:
         dest="learning_rate",
         type=float,
         default=None,
-        help="adam step in the unconstrained coordinates (design.learning_rate; default 0.2)",
+        help="use adam with this step in the unconstrained coordinates (design.learning_rate); "
+        "default: projected gradient descent with a backtracking line search in the scaled box",
     )
     p.add_argument("--harmonics", type=int, default=None, help="harmonics R (design.harmonics; default 8)")
     add_quiet_argument(p)
@@ -144,6 +145,10 @@ def settings(args, design: dict) -> dict:
         )
     if s["steps"] < 1:
         raise ValueError(f"--steps / config key 'design.steps' got {s['steps']}; expected >= 1")
+    if s["learning_rate"] is not None and not float(s["learning_rate"]) > 0:
+        raise ValueError(
+            f"--learning-rate / config key 'design.learning_rate' got {s['learning_rate']!r}; expected > 0"
+        )
     return s
 
 
@@ -209,7 +214,7 @@ def run(args) -> int:
         s["upper"],
         steps=s["steps"],
         penalty=lambda p: jnp.dot(weights, p),
-        optimiser=optax.adam(s["learning_rate"]),
+        optimiser=None if s["learning_rate"] is None else optax.adam(s["learning_rate"]),
         names=s["parameters"],
     )
     seconds = time.perf_counter() - t0
