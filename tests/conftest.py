@@ -47,6 +47,11 @@ SLOW = (
     "tests/test_validation.py::test_failed_corrector_ends_branch_with_code_and_keeps_points",
     "tests/test_hbm_vs_ni.py::test_subharmonic_hbm_matches_ni",
     "tests/test_continuation.py::test_stored_programs_skip_the_trace_and_give_the_same_branch",
+    "tests/test_core.py::test_text_turning_points_belong_to_the_half_load_case",
+    "tests/test_core.py::test_harmonic_count_convergence",
+    "tests/test_core.py::test_autodiff_jacobian_matches_finite_differences",
+    "tests/test_assembly.py::test_time_varying_support_is_exact_condensation_and_averages_to_the_time_invariant_one",
+    "tests/test_condensed.py::test_condensed_equals_full_solution[driveline-1.3]",
 )
 
 
