@@ -3,7 +3,19 @@
 import importlib.metadata
 import os
 
-import jax
+
+# Single-threaded Eigen inside XLA's CPU operations: with the multi-threaded pool, executions of
+# our compiled loops (the bifurcation locator of a 36-DOF driveline; a sweep of rotor steady
+# states) hung now and then with every pool thread waiting for work and the caller waiting for
+# the result. Our operations are small (matrices of tens of rows), so the pool gains nothing.
+# Takes effect when the CPU backend starts (the first computation); HYPOIDJAX_XLA_EIGEN_THREADS=1
+# leaves XLA_FLAGS alone.
+if os.environ.get("HYPOIDJAX_XLA_EIGEN_THREADS", "") in ("", "0"):
+    _flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_multi_thread_eigen" not in _flags:
+        os.environ["XLA_FLAGS"] = f"{_flags} --xla_cpu_multi_thread_eigen=false".strip()
+
+import jax  # noqa: E402
 
 
 jax.config.update("jax_enable_x64", True)

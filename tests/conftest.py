@@ -17,6 +17,9 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("HYPOIDJAX_NO_CACHE", "1")
 # Synchronous CPU dispatch before jax starts its backend (hypoidjax's import sets it as well).
 os.environ.setdefault("JAX_CPU_ENABLE_ASYNC_DISPATCH", "false")
+# Single-threaded Eigen in XLA's CPU operations (hypoidjax's import sets it too; see there).
+if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
