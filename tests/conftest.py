@@ -55,6 +55,13 @@ SLOW = (
     "tests/test_core.py::test_autodiff_jacobian_matches_finite_differences",
     "tests/test_assembly.py::test_time_varying_support_is_exact_condensation_and_averages_to_the_time_invariant_one",
     "tests/test_condensed.py::test_condensed_equals_full_solution[driveline-1.3]",
+    "tests/test_condensed.py::test_condensed_jacobian_matches_finite_differences[driveline-1.7]",
+    "tests/test_beam.py::test_stepped_and_differentiable",
+    "tests/test_beam.py::test_bending_frequencies_closed_form",
+    "tests/test_driveline.py::test_detached_propshaft_is_the_bare_rotor",
+    "tests/test_properties.py::test_time_shift_gives_the_shifted_solution",
+    "tests/test_fast_ni.py::test_duffing_sweep_matches_adaptive_and_batched_matches_single",
+    "tests/test_core.py::test_structured_jacobian_equals_autodiff_of_residual",
 )
 
 
