@@ -162,7 +162,9 @@ def test_period_doubling_pair_forward_reverse():
 
     for where in (lambda s: s.zeta, lambda s: s.Tp, lambda s: s.eta):
         ref = fd(pd, p, where)
-        fwd = jax.jacfwd(lambda v: pd(eqx.tree_at(where, p, v)))(where(p))
+        # forward mode as one JVP (jacfwd's vmap of it aborted inside XLA's compile, twice)
+        v0 = where(p)
+        fwd = jax.jvp(lambda v: pd(eqx.tree_at(where, p, v)), (v0,), (jnp.ones_like(v0),))[1]
         rev = jax.grad(lambda v: pd(eqx.tree_at(where, p, v))[0])(where(p))
         assert_close(fwd, ref, atol=1e-7)
         assert_close(rev, ref[0], atol=1e-7)
