@@ -46,6 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .. import _linalg
 from .._validation import check_array, check_nonnegative, check_positive
 
 
@@ -255,7 +256,7 @@ def _newton(bearing, target, tilt, cage_angle, n_iter):
 
     def body(_, t):
         r = res(t)
-        step = jnp.linalg.solve(jax.jacfwd(res)(t), -r)
+        step = _linalg.solve(jax.jacfwd(res)(t), -r)
 
         def shrink(carry):
             s, _ = carry

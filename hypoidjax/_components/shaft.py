@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .. import _linalg
 from .._validation import check_finite
 from .beam import BeamModel, reduce_dofs, solid_section
 from .bearing import TABLE_5_1_BEARINGS, RollingBearing, table_bearing
@@ -122,14 +123,14 @@ class ShaftBearingAssembly(eqx.Module):
         Kr, master = self._spin_free(self.stiffness(cage_angles, bearing_matrices))
         if method == "unit_loads":
             loads = jnp.zeros((Kr.shape[0], 5)).at[master, np.arange(5)].set(1.0)
-            d = jnp.linalg.solve(Kr, loads)[master, :]
-            k5 = jnp.linalg.inv(d)
+            d = _linalg.solve(Kr, loads)[master, :]
+            k5 = _linalg.inv(d)
         elif method == "guyan":
             slave = np.setdiff1d(np.arange(Kr.shape[0]), master)
             kmm = Kr[np.ix_(master, master)]
             kms = Kr[np.ix_(master, slave)]
             kss = Kr[np.ix_(slave, slave)]
-            k5 = kmm - kms @ jnp.linalg.solve(kss, kms.T)
+            k5 = kmm - kms @ _linalg.solve(kss, kms.T)
         else:
             raise ValueError(f"`support_stiffness(method=...)` got {method!r}; expected 'unit_loads' or 'guyan'.")
         k5 = 0.5 * (k5 + k5.T)

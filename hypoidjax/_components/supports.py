@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .. import _linalg
 from .._systems.assembly import AbstractComponent, AbstractReducedComponent, AbstractTimeVaryingComponent
 from .._validation import check_finite, check_int
 from .shaft import ShaftBearingAssembly
@@ -59,7 +60,7 @@ def condensation(asm: ShaftBearingAssembly, bearing_matrices):
     slave = np.setdiff1d(np.arange(5 * nn), master)
     kss = kr[np.ix_(slave, slave)]
     ksm = kr[np.ix_(slave, master)]
-    us = -jnp.linalg.solve(kss, ksm)
+    us = -_linalg.solve(kss, ksm)
     s = jnp.zeros((5 * nn, 5)).at[master].set(jnp.eye(5)).at[slave].set(us)
     k5 = kr[np.ix_(master, master)] + ksm.T @ us
     k5 = 0.5 * (k5 + k5.T)
@@ -201,7 +202,7 @@ class TimeVaryingSupport(AbstractReducedComponent, AbstractTimeVaryingComponent)
     def variation_at(self, t, omega):
         """``K_s(t) - K̄_s`` on the five non-spin coordinates (5x5), exact."""
         _, d, iwd = self._update(t, omega)
-        dk = self.coupling @ d @ jnp.linalg.solve(iwd, self.coupling.T)
+        dk = self.coupling @ d @ _linalg.solve(iwd, self.coupling.T)
         return 0.5 * (dk + dk.T)
 
     def matrix_at(self, t, omega):
@@ -225,7 +226,7 @@ class TimeVaryingSupport(AbstractReducedComponent, AbstractTimeVaryingComponent)
     def reactions(self, t, q, omega):
         """Bearing loads ``(n_b, 5)`` at time `t` with every bearing at its orbit position (exact)."""
         kb, _, iwd = self._update(t, omega)
-        u = -jnp.linalg.solve(iwd, self.coupling.T @ q[:5]).reshape(-1, 5)
+        u = -_linalg.solve(iwd, self.coupling.T @ q[:5]).reshape(-1, 5)
         return self.operating_loads + jnp.einsum("jab,jb->ja", kb, u)
 
     def observables(self, t, q, v, omega):
@@ -244,7 +245,7 @@ def _woodbury_terms(asm: ShaftBearingAssembly, bearing_matrices):
     pos = {int(g): i for i, g in enumerate(slave)}
     u_rows = [pos[5 * n + d] for n in asm.bearing_nodes for d in range(5)]
     u = jnp.zeros((slave.size, len(u_rows))).at[np.array(u_rows), np.arange(len(u_rows))].set(1.0)
-    gu = jnp.linalg.solve(kr[np.ix_(slave, slave)], u)
+    gu = _linalg.solve(kr[np.ix_(slave, slave)], u)
     return kr[np.ix_(master, slave)] @ gu, u.T @ gu
 
 

@@ -37,6 +37,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from .. import _linalg
 from .._fourier import derivative_matrix
 from .._system import AbstractSystem
 from .hbm import HarmonicBalance
@@ -57,9 +58,9 @@ def _mean_solve(k, phi, rhs):
     """
     n, nk = phi.shape
     if nk == 0:
-        return jnp.linalg.solve(k, rhs), jnp.zeros((0, rhs.shape[1]))
+        return _linalg.solve(k, rhs), jnp.zeros((0, rhs.shape[1]))
     a = jnp.block([[k, phi], [phi.T, jnp.zeros((nk, nk))]])
-    sol = jnp.linalg.solve(a, jnp.concatenate([rhs, jnp.zeros((nk, rhs.shape[1]))]))
+    sol = _linalg.solve(a, jnp.concatenate([rhs, jnp.zeros((nk, rhs.shape[1]))]))
     return sol[:n], sol[n:]
 
 
@@ -73,7 +74,7 @@ def _harmonic_solve(s, omega_r, rhs):
     kd = s.K[None] - omega_r[:, None, None] ** 2 * s.M[None]
     wc = omega_r[:, None, None] * s.C[None]
     d = jnp.concatenate([jnp.concatenate([kd, wc], axis=2), jnp.concatenate([-wc, kd], axis=2)], axis=1)
-    return jnp.linalg.solve(d, rhs)
+    return _linalg.solve(d, rhs)
 
 
 class _Compliance(eqx.Module):

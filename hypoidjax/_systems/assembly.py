@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .. import _linalg
 from .._system import AbstractSystem, LinearStructure
 
 
@@ -440,7 +441,7 @@ class Assembly(AbstractSystem):
             f = self.mean_force(q, omega=omega)
             j = jax.jacfwd(self.mean_force)(q, omega=omega)
             a = jnp.block([[-j, r], [r.T, jnp.zeros((k, k))]])
-            return q + jnp.linalg.solve(a, jnp.concatenate([f, -r.T @ q]))[:n]
+            return q + _linalg.solve(a, jnp.concatenate([f, -r.T @ q]))[:n]
 
         q = jax.lax.fori_loop(0, n_chord, chord, q0)
         return jax.lax.fori_loop(0, n_newton, newton, q)
