@@ -57,7 +57,11 @@ class ClearanceChain(hj.AbstractSystem):
 def _reference_error(system, omega, y0, switches, n_periods=20):
     vf = jax.jit(lambda t, y: system.vector_field(t, y, omega))
     ts = np.arange(n_periods + 1) * 2 * np.pi / omega
-    ref, n_events = scipy_reference(lambda t, y: np.asarray(vf(t, y)), y0, ts, switches=switches)
+    # rtol 1e-13: at scipy 1.17's DOP853 with rtol = atol = 1e-12 the reference itself was 2.6e-8 off
+    # (against 1e-13) at the baseline's Ω = 0.95, while rk8-switch was within 1.6e-10 of it.
+    ref, n_events = scipy_reference(
+        lambda t, y: np.asarray(vf(t, y)), y0, ts, switches=switches, rtol=1e-13, atol=1e-14
+    )
     ss = hj.steady_state(system, omega, y0, FAST.replace(n_record=n_periods))
     ours = np.vstack([ss.y, ss.y_final[None]])
     assert bool(ss.ok)
@@ -81,7 +85,7 @@ def test_gear_pair_against_event_restarted_reference(pair, omega):
     err, n_events = _reference_error(pair, omega, _attractor(pair, omega), SWITCHES)
     print(f"rk8-switch, 20 periods at Ω={omega}: max state error {err:.2e} ({n_events} crossings)")
     assert n_events > 40
-    assert err < 1e-8  # measured 6e-10, 3e-10, 1.6e-9 (Dopri8 at rtol 1e-10: 1.1e-8, 6e-9, 1.4e-8)
+    assert err < 1e-8  # measured 1.6e-10, 7e-12, 1.6e-9 (Dopri8 at rtol 1e-10: 1.1e-8, 6e-9, 1.4e-8)
 
 
 def test_three_dof_clearance_chain_against_reference():
