@@ -62,6 +62,8 @@ SLOW = (
     "tests/test_properties.py::test_time_shift_gives_the_shifted_solution",
     "tests/test_fast_ni.py::test_duffing_sweep_matches_adaptive_and_batched_matches_single",
     "tests/test_core.py::test_structured_jacobian_equals_autodiff_of_residual",
+    "tests/test_bifurcation.py::test_fold_system_vanishes_at_the_located_fold_and_newton_on_it_agrees",
+    "tests/test_sensitivity.py::test_fixed_omega_pair_every_leaf[rms]",
 )
 
 

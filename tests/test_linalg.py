@@ -43,11 +43,12 @@ def test_derivatives_equal_those_of_jnp_solve():
 
     ours = f(_linalg.solve)
     ref = f(lambda a, b: jnp.linalg.solve(a, b[..., None])[..., 0])
-    for g_ours, g_ref in zip(jax.grad(ours, argnums=(0, 1))(A, B), jax.grad(ref, argnums=(0, 1))(A, B)):
+    grad = lambda f: jax.jit(jax.grad(f, argnums=(0, 1)))
+    for g_ours, g_ref in zip(grad(ours)(A, B), grad(ref)(A, B)):
         np.testing.assert_allclose(g_ours, g_ref, rtol=1e-10, atol=1e-12)
     da, db = RNG.normal(size=A.shape), RNG.normal(size=B.shape)
-    t_ours = jax.jvp(ours, (A, B), (da, db))[1]
-    t_ref = jax.jvp(ref, (A, B), (da, db))[1]
+    t_ours = jax.jit(lambda *x: jax.jvp(ours, (A, B), x)[1])(da, db)
+    t_ref = jax.jit(lambda *x: jax.jvp(ref, (A, B), x)[1])(da, db)
     np.testing.assert_allclose(t_ours, t_ref, rtol=1e-10)
 
 
@@ -59,6 +60,7 @@ def _batched_lapack_lines(closed_jaxpr, batch):
     return [ln for ln in str(closed_jaxpr).splitlines() if _LAPACK.search(ln) and f"[{batch}," in ln]
 
 
+@pytest.mark.slow  # building the time-varying rotor takes 10 s
 def test_batched_rotor_observables_and_field_hold_no_batched_lapack_call():
     rotor = hj.table_5_1_rotor(load="light", bearings="tv")
     n = rotor.ndof
