@@ -12,6 +12,8 @@ Both also carry the stability, the largest Floquet multiplier modulus, the bifur
 the Newton iterations and the output coordinate's harmonic coefficients.
 """
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 
@@ -42,8 +44,8 @@ def has_observables(system) -> bool:
     fn = getattr(system, "observables", None)
     if fn is None:
         return False
-    q = np.zeros(system.ndof)
-    return bool(fn(0.0, q, q, 1.0))
+    q = jax.ShapeDtypeStruct((system.ndof,), jnp.float64)
+    return bool(jax.eval_shape(lambda q, v: fn(0.0, q, v, 1.0), q, q))  # traced, not evaluated
 
 
 def frequency_to_hz(system):
