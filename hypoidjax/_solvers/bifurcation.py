@@ -267,14 +267,25 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
     length = jnp.linalg.norm(chord)
     d = chord / length
 
+    # Only period-doubling and Neimark-Sacker test functions need the multipliers in every
+    # iteration; a fold or a peak gets them once, at the located point (Floquet is most of the
+    # cost of an evaluation).
+    needs_mu = (kind == KINDS.index("period-doubling")) | (kind == KINDS.index("neimark-sacker"))
+
+    def multipliers(u):
+        return point_multipliers(system, hb, u, shape, opts.floquet_steps)
+
+    def no_multipliers(u):
+        return jnp.full(n_mu, jnp.nan + 0j)
+
     def evaluate(s):
         u, _, ok, jx, jw = bordered_newton(system, hb, shape, u_a + s * d, d, opts.tol, opts.newton_steps)
         t = tangent(jx, jw, d)
         if opts.stability:
-            mu = point_multipliers(system, hb, u, shape, opts.floquet_steps)
+            mu = jax.lax.cond(needs_mu, multipliers, no_multipliers, u)
             tests = test_functions(mu, t)
         else:
-            mu = jnp.full(n_mu, jnp.nan + 0j)
+            mu = no_multipliers(u)
             tests = jnp.stack([fold_test(t), jnp.nan, jnp.nan])
         slope = jax.jvp(lambda uu: _rms(system, hb, uu, shape, opts.dof), (u,), (t,))[1]
         return u, mu, jnp.concatenate([tests, slope[None]])[kind], ok
@@ -318,6 +329,8 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
     )
     out = jax.lax.while_loop(cond, body, init)
     k, _, ga, wa, _, gb, wb, _, u, mu, g, ok = out
+    if opts.stability:
+        mu = jax.lax.cond(needs_mu, lambda uu: mu, multipliers, u)
     bracketed = jnp.sign(ga) != jnp.sign(gb)
     closed = _closed(out[1], wa, out[4], wb, opts) | (g == 0)
     return u, mu, g, ok & bracketed & closed, k
