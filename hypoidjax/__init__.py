@@ -4,10 +4,9 @@ import importlib.metadata
 import os
 
 
-# Single-threaded Eigen inside XLA's CPU operations: with the multi-threaded pool, executions of
-# our compiled loops (the bifurcation locator of a 36-DOF driveline; a sweep of rotor steady
-# states) hung now and then with every pool thread waiting for work and the caller waiting for
-# the result. Our operations are small (matrices of tens of rows), so the pool gains nothing.
+# Single-threaded Eigen inside XLA's CPU operations: our operations are small (matrices of tens
+# of rows), so the pool gains nothing. (It was first set against hangs of compiled loops whose
+# cause was jaxlib's batched LAPACK kernels waiting on XLA's pool; see `_linalg`.)
 # Takes effect when the CPU backend starts (the first computation); HYPOIDJAX_XLA_EIGEN_THREADS=1
 # leaves XLA_FLAGS alone.
 if os.environ.get("HYPOIDJAX_XLA_EIGEN_THREADS", "") in ("", "0"):
@@ -19,12 +18,12 @@ import jax  # noqa: E402
 
 
 jax.config.update("jax_enable_x64", True)
-# Synchronous dispatch on CPU: with asynchronous dispatch, a Python loop of jitted calls whose
-# programs contain host callbacks (equinox's runtime checks inside diffrax's and optimistix's
-# loops) can deadlock in `block_until_ready` with every thread asleep (jax-ml/jax#25861; seen
-# here in a sweep of `steady_state` calls). Our programs are large compiled loops, so nothing
-# is lost. Set HYPOIDJAX_ASYNC_DISPATCH=1 to keep JAX's default; it has no effect once the CPU
-# backend has started.
+# Synchronous dispatch on CPU: asynchronous dispatch of Python loops of jitted calls whose
+# programs contain host callbacks (equinox's runtime checks) is known to deadlock
+# (jax-ml/jax#25861). Our programs are large compiled loops, so nothing is lost. (The hang
+# this was first set against had another cause, jaxlib's batched LAPACK kernels; see
+# `_linalg`.) HYPOIDJAX_ASYNC_DISPATCH=1 keeps JAX's default; no effect once the CPU backend
+# has started.
 if os.environ.get("HYPOIDJAX_ASYNC_DISPATCH", "") in ("", "0"):
     jax.config.update("jax_cpu_enable_async_dispatch", False)
 
