@@ -80,3 +80,38 @@ def test_quick_study(tmp_path):
 def test_peak_smoothness_criterion():
     assert SR.peak_is_smooth(1e4, 0.5, (1e-4, -2e-4))
     assert not SR.peak_is_smooth(1e4, 0.5, (1.6e3, -2.3e4))
+
+
+@pytest.mark.slow
+def test_quick_rotor_design_study(tmp_path):
+    """About 80 s: the quick design-rotor study (R = 4, 6 line-search steps against a 3x3 grid)."""
+    import csv
+
+    from hypoidjax.studies import design_rotor as DR, run_study
+
+    out = tmp_path / "dr"
+    s = run_study(DR.NAME, out, quick=True)
+    for name in ("history.csv", "grid.csv", "design.png", "summary.json"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0
+    assert s["checks"] == {"optimum_at_least_as_good_as_grid": True, "fewer_evaluations_than_grid": True}
+    assert s["optimum_objective_n"] < s["initial_objective_n"]
+    for k, name in enumerate(DR.PARAMS):
+        assert DR.LOWER[k] <= s["optimum"][name] <= DR.UPPER[k]
+    # The objective is the peak plus the damping cost, both in newtons.
+    cost = DR.COST * s["optimum"]["mesh_damping"]
+    assert s["optimum_objective_n"] == pytest.approx(s["optimum_peak_n"] + cost, rel=1e-12)
+    with open(out / "grid.csv") as f:
+        rows = list(csv.DictReader(f))
+    values = np.array([float(r["objective_n"]) for r in rows])
+    assert len(rows) == 9 and np.sum(np.isfinite(values)) >= 7
+    assert s["grid_best_objective_n"] == pytest.approx(np.nanmin(values), rel=1e-9)
+    # The line search descends monotonically through its accepted steps.
+    with open(out / "history.csv") as f:
+        accepted = [float(r["objective"]) for r in csv.DictReader(f) if r["accepted"] == "1"]
+    assert len(accepted) >= 2 and all(b <= a for a, b in zip(accepted, accepted[1:]))
+    # Damping and the band peak trade off inside the damping bounds; the located peak matches the objective's.
+    assert DR.LOWER[0] < s["optimum"]["mesh_damping"] < DR.UPPER[0]
+    peak = s["optimum_peak"]
+    if peak["located"]:
+        assert DR.BAND_HZ[0] < peak["hz"] < DR.BAND_HZ[1]
+        assert peak["value_n"] == pytest.approx(s["optimum_peak_n"], rel=1e-3)

@@ -371,13 +371,20 @@ def grid_search(
 
 
 @eqx.filter_jit
-def _point_value_grad(system, hb, x0, omega, measure, dof, observable):
-    def f(s):
+def _point_value_grad(system, hb, x0, omega, measure, dof, observable, system_map=None):
+    def f(d):
+        s = d if system_map is None else system_map(d)
         sol = solve_periodic(s, omega, hb, x0)
         return response(s, hb, sol.unknowns, sol.omega, measure, dof=dof, observable=observable), sol
 
     (v, sol), g = eqx.filter_value_and_grad(f, has_aux=True)(system)
     return v, g, sol.converged, sol.unknowns
+
+
+@eqx.filter_jit
+def _branch_response(system, hb, coeffs, omega, measure, dof, observable):
+    """`measure` of one branch point given by its full coefficients (compiled once per system structure)."""
+    return response(system, hb, hb.reduce_coeffs(system, coeffs, omega), omega, measure, dof=dof, observable=observable)
 
 
 def band_peak_objective(
@@ -390,6 +397,7 @@ def band_peak_objective(
     refine: int = 4,
     branch_range: tuple[float, float] | None = None,
     restart_omega: float | None = None,
+    system_map: Callable | None = None,
     **continuation_kwargs,
 ) -> Callable:
     """Objective: the largest `measure` over the period-1 branch in ``[omega_min, omega_max]``.
@@ -408,6 +416,10 @@ def band_peak_objective(
     design whose response at the range's lower end is already large, so Newton from the
     linear solution diverges), the branch is continued again from `restart_omega` (default
     half the lower end), where the response is nearly linear, up through the band.
+    `system_map`: optional ``design -> system`` (a JAX function) applied before every solve,
+    for designs whose free parameters are not leaves of the system itself (e.g. factors that
+    scale a built system's matrices); the gradient is then with respect to the design's
+    leaves. Default ``None``: the design is the system.
     The returned `start` is the peak solution (the next call's refinement starts there).
     """
     kw = {"stability": False, "locate": False, **continuation_kwargs}
@@ -416,6 +428,7 @@ def band_peak_objective(
 
     def objective(system: AbstractSystem, start=None) -> Evaluation:
         sc = nondifferentiable(system)
+        sc = sc if system_map is None else system_map(sc)
         br = continuation(sc, lo_range, hi_range, **kw)
         if br.result == RESULTS.start_failed:
             br = continuation(sc, restart, hi_range, **kw)
@@ -427,17 +440,7 @@ def band_peak_objective(
             return Evaluation(float("nan"), None, False, start, {"message": br.result_message()})
         vals = np.array(
             [
-                float(
-                    response(
-                        sc,
-                        hb,
-                        hb.reduce_coeffs(sc, br.coeffs[i], br.omega[i]),
-                        br.omega[i],
-                        measure,
-                        dof=dof,
-                        observable=observable,
-                    )
-                )
+                float(_branch_response(sc, hb, br.coeffs[i], br.omega[i], measure, dof, observable))
                 if inband[i]
                 else -np.inf
                 for i in range(n)
@@ -447,11 +450,13 @@ def band_peak_objective(
         omega = float(w[i])
         x = hb.reduce_coeffs(sc, br.coeffs[i], br.omega[i])
         h = 0.25 * max(abs(w[min(i + 1, n - 1)] - w[max(i - 1, 0)]), 1e-4)
-        val, g, ok, x = _point_value_grad(system, hb, x, jnp.asarray(omega), measure, dof, observable)
+        val, g, ok, x = _point_value_grad(system, hb, x, jnp.asarray(omega), measure, dof, observable, system_map)
         for _ in range(refine):
             trial = []
             for dw in (-h, h):
-                v2, _, ok2, x2 = _point_value_grad(system, hb, x, jnp.asarray(omega + dw), measure, dof, observable)
+                v2, _, ok2, x2 = _point_value_grad(
+                    system, hb, x, jnp.asarray(omega + dw), measure, dof, observable, system_map
+                )
                 trial.append((float(v2) if bool(ok2) else -np.inf, omega + dw, x2))
             (vm, wm, _), (vp, wp, _) = trial
             v0 = float(val)
@@ -461,7 +466,7 @@ def band_peak_objective(
             else:
                 shift = h if vp > vm else -h
             wn = float(np.clip(omega + shift, omega_min, omega_max))
-            vn, gn, okn, xn = _point_value_grad(system, hb, x, jnp.asarray(wn), measure, dof, observable)
+            vn, gn, okn, xn = _point_value_grad(system, hb, x, jnp.asarray(wn), measure, dof, observable, system_map)
             if bool(okn) and float(vn) >= v0:
                 omega, val, g, ok, x = wn, vn, gn, okn, xn
             h *= 0.3

@@ -34,6 +34,7 @@ from . import (
     ch7_propshaft_coupling,
     ch7_propshaft_modes,
     design_damping,
+    design_rotor,
     sensitivity_ch3,
     sensitivity_rotor,
 )
@@ -63,6 +64,7 @@ STUDIES: tuple[ModuleType, ...] = (
     ch7_propshaft_coupling,
     sensitivity_ch3,
     sensitivity_rotor,
+    design_rotor,
     design_damping,
 )
 
