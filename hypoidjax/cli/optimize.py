@@ -154,12 +154,10 @@ def settings(args, design: dict) -> dict:
 
 def design_figure(path, result, before, after, names):
     """Convergence history and the before/after response over the band."""
-    import matplotlib
+    from hypoidjax.plotting._figure import new_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = new_figure(1, 2, size=(5.5, 4))
+    a1, a2 = axes[0]
     it = [h["iteration"] for h in result.history]
     obj = [h["objective"] for h in result.history]
     a1.plot(it, obj, "o-", label="objective (peak + penalty)")
@@ -179,7 +177,6 @@ def design_figure(path, result, before, after, names):
     a2.legend()
     fig.tight_layout()
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110), binary=True)
-    plt.close(fig)
 
 
 def response_curve(system, band, branch_range, harmonics):

@@ -86,16 +86,14 @@ def _check(args):
 
 def ranked_bar_chart(path, rows, response: str, top: int = 15):
     """Horizontal bar chart of the normalised sensitivities of `response`, largest first."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from hypoidjax.plotting._figure import new_figure
 
     from ..io import atomic_write
 
     sel = [r for r in rows if r["response"] == response and np.isfinite(r["normalised"])]
     sel = sorted(sel, key=lambda r: -abs(r["normalised"]))[:top]
-    fig, ax = plt.subplots(figsize=(6.5, 0.35 * max(len(sel), 3) + 1.2))
+    fig, axes = new_figure(1, 1, size=(6.5, 0.35 * max(len(sel), 3) + 1.2))
+    ax = axes[0, 0]
     names = [r["parameter"] for r in sel][::-1]
     vals = [r["normalised"] for r in sel][::-1]
     ax.barh(names, vals, color=["tab:red" if v > 0 else "tab:blue" for v in vals])
@@ -104,7 +102,6 @@ def ranked_bar_chart(path, rows, response: str, top: int = 15):
     ax.set_title(f"{response}: parameters ranked by |normalised sensitivity|")
     fig.tight_layout()
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110), binary=True)
-    plt.close(fig)
 
 
 def run(args) -> int:

@@ -27,7 +27,7 @@ from hypoidjax._solvers.observables import record_statistics
 from hypoidjax._systems.rotor_presets import table_5_1_rotor
 from hypoidjax.io import write_csv, write_json
 
-from .ch5_mesh_bearing import branch_state, fold_frequencies, hbm_branch
+from ._rotor import branch_state, fold_frequencies, hbm_branch
 
 
 NAME = "ch5-backlash-bearing"
@@ -168,12 +168,10 @@ def _summary(br, folds, jump_folds, up_ti, down_ti, up_tv, wide, s) -> dict:
 
 
 def _plot(path, hz_b, stats, d, up_ti, down_ti, up_tv, wide):
-    import matplotlib
+    from hypoidjax.plotting._figure import new_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, axes = new_figure(1, 3, size=(5, 4.2))
+    axes = axes[0]
     mf = np.asarray(stats["mesh_force"]["rms"])
     st = np.asarray(d["stable"], bool)
     ax = axes[0]
@@ -204,4 +202,3 @@ def _plot(path, hz_b, stats, d, up_ti, down_ti, up_tv, wide):
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)

@@ -21,11 +21,11 @@ import jax.numpy as jnp
 import numpy as np
 
 import hypoidjax as hj
-from hypoidjax._fourier import basis, derivative_matrix
-from hypoidjax._solvers.condensed import CondensedHarmonicBalance
-from hypoidjax._solvers.observables import branch_statistics, record_statistics
+from hypoidjax._solvers.observables import record_statistics
 from hypoidjax._systems.rotor_presets import table_5_1_rotor
 from hypoidjax.io import write_csv, write_json
+
+from ._rotor import branch_state as branch_state, fold_frequencies as fold_frequencies, hbm_branch as hbm_branch
 
 
 NAME = "ch5-mesh-bearing"
@@ -39,39 +39,6 @@ def settings(quick: bool) -> dict:
     if quick:
         return dict(harmonics=4, max_step=0.4, ni_hz=[150.0, 450.0], n_transient=20, n_record=10)
     return dict(harmonics=10, max_step=0.1, ni_hz=list(np.arange(50.0, 801.0, 50.0)), n_transient=60, n_record=40)
-
-
-def hbm_branch(rotor, s: dict, lo_hz=20.0, hi_hz=800.0):
-    """Condensed-HBM branch of `rotor` over mesh frequency; ``(branch, hz, stats)``."""
-    lo, hi = float(rotor.hz_to_omega(lo_hz)), float(rotor.hz_to_omega(hi_hz))
-    hb = CondensedHarmonicBalance(s["harmonics"])
-    br = hj.continuation(rotor, lo, hi, hb=hb, max_step=s["max_step"], locate=False)
-    stats = branch_statistics(rotor, br)
-    hz = np.asarray(rotor.omega_to_hz(br.to_numpy()["omega"]))
-    return br, hz, stats
-
-
-def fold_frequencies(rotor, branch) -> list[float]:
-    """Mesh frequencies [Hz] of the folds: sign changes of dΩ/ds, linearly interpolated."""
-    d = branch.to_numpy()
-    ds, w = d["domega_ds"], d["omega"]
-    out = []
-    for i in np.nonzero(np.sign(ds[1:]) != np.sign(ds[:-1]))[0]:
-        f = ds[i] / (ds[i] - ds[i + 1])
-        out.append(float(rotor.omega_to_hz(w[i] + f * (w[i + 1] - w[i]))))
-    return out
-
-
-def branch_state(rotor, branch, hz: float):
-    """``[q, q']`` at t = 0 of the branch point nearest `hz` (use it where the branch is single-valued)."""
-    d = branch.to_numpy()
-    w = float(rotor.hz_to_omega(hz))
-    i = int(np.argmin(np.abs(d["omega"] - w)))
-    c = jnp.asarray(d["coeffs"][i])
-    e = jnp.asarray(basis(np.zeros(1), branch.hb.n_harmonics)[0])
-    q = e @ c
-    v = branch.hb.fundamental(d["omega"][i]) * (e @ (jnp.asarray(derivative_matrix(branch.hb.n_harmonics)) @ c))
-    return jnp.concatenate([q, v])
 
 
 def ni_statistics(rotor, hz: float, y0, s: dict) -> dict:
@@ -192,12 +159,10 @@ def _summary(rotor, br, hz, stats, cmp_rows, s) -> dict:
 
 
 def _plot(path, hz, stats, ni_rows):
-    import matplotlib
+    from hypoidjax.plotting._figure import new_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, axes = new_figure(1, 3, size=(5, 4.2))
+    axes = axes[0]
     for ax, key, title in zip(
         axes,
         OBSERVABLES,
@@ -216,4 +181,3 @@ def _plot(path, hz, stats, ni_rows):
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)

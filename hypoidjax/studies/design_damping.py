@@ -106,14 +106,11 @@ def run(out: pathlib.Path, quick: bool = False) -> dict:
 
 
 def _figure(out, res, gs, grid, system, best_sys, harmonics):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from hypoidjax.io import atomic_write
+    from hypoidjax.plotting._figure import new_figure
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, axes = new_figure(1, 3, size=(5, 4.2))
+    axes = axes[0]
     a = axes[0]
     ok = [h for h in res.history if h["accepted"]]
     a.plot([h["iteration"] for h in ok], [h["objective"] for h in ok], "o-", label="line search (accepted)")
@@ -144,4 +141,3 @@ def _figure(out, res, gs, grid, system, best_sys, harmonics):
     a.set_title("before / after")
     fig.tight_layout()
     atomic_write(out / "design.png", lambda f: fig.savefig(f, format="png", dpi=110), binary=True)
-    plt.close(fig)
