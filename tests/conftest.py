@@ -64,6 +64,10 @@ SLOW = (
     "tests/test_core.py::test_structured_jacobian_equals_autodiff_of_residual",
     "tests/test_bifurcation.py::test_fold_system_vanishes_at_the_located_fold_and_newton_on_it_agrees",
     "tests/test_sensitivity.py::test_fixed_omega_pair_every_leaf[rms]",
+    "tests/test_properties.py::test_residual_on_a_finer_grid_stays_small",
+    "tests/test_properties.py::test_gear_pair_in_contact_is_linear",
+    "tests/test_hbm_vs_ni.py::test_period1_hbm_matches_ni_within_1_percent",
+    "tests/test_bifurcation.py::test_mathieu_period_doubling_boundaries",
 )
 
 
