@@ -160,14 +160,20 @@ def test_period_doubling_pair_forward_reverse():
         r = S.bifurcation_point(s, br.hb, *start, "period-doubling")
         return jnp.stack([r.omega, r.value])
 
+    # One compiled JVP (called with a tangent per leaf) and one gradient of all leaves: the
+    # located point's program is large, and compiling it once per leaf and mode (six times)
+    # took minutes; jacfwd's vmap of it aborted inside XLA's compile.
+    params, static = eqx.partition(p, eqx.is_inexact_array)
+    of = lambda prm: pd(eqx.combine(prm, static))
+    jvp = jax.jit(lambda prm, t: jax.jvp(of, (prm,), (t,))[1])
+    grads = jax.jit(jax.grad(lambda prm: of(prm)[0]))(params)
+    zeros = jax.tree_util.tree_map(jnp.zeros_like, params)
+    pd_jit = jax.jit(lambda prm: of(prm))
     for where in (lambda s: s.zeta, lambda s: s.Tp, lambda s: s.eta):
-        ref = fd(pd, p, where)
-        # forward mode as one JVP (jacfwd's vmap of it aborted inside XLA's compile, twice)
-        v0 = where(p)
-        fwd = jax.jvp(lambda v: pd(eqx.tree_at(where, p, v)), (v0,), (jnp.ones_like(v0),))[1]
-        rev = jax.grad(lambda v: pd(eqx.tree_at(where, p, v))[0])(where(p))
+        ref = fd(lambda s: pd_jit(eqx.filter(s, eqx.is_inexact_array)), p, where)
+        fwd = jvp(params, eqx.tree_at(where, zeros, jnp.ones_like(where(params))))
         assert_close(fwd, ref, atol=1e-7)
-        assert_close(rev, ref[0], atol=1e-7)
+        assert_close(where(grads), ref[0], atol=1e-7)
 
 
 def test_second_compound_eigenvalues():

@@ -33,7 +33,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Complex, Float
 
-from .. import _linalg
 from .floquet import default_floquet_steps, monodromy, system_multipliers
 
 
@@ -132,7 +131,7 @@ def tangent(jx, jw, t_prev):
     """Unit null vector of ``[∂R/∂X, ∂R/∂Ω]`` bordered by (and oriented along) `t_prev`."""
     a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), t_prev[None, :]], axis=0)
     rhs = jnp.zeros(a.shape[0]).at[-1].set(1.0)
-    t = _linalg.solve(a, rhs)
+    t = jnp.linalg.solve(a, rhs)
     return t / jnp.linalg.norm(t)
 
 
@@ -156,7 +155,7 @@ def bordered_newton(system, hb, shape, u_pred, border, tol, max_steps):
         done = small_du | (jnp.max(jnp.abs(r)) < 0.01 * tol) | (k == max_steps)
         a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), border[None, :]], axis=0)
         g = jnp.concatenate([r, jnp.dot(border, u - u_pred)[None]])
-        du = -_linalg.solve(a, g)
+        du = -jnp.linalg.solve(a, g)
         u_next = jnp.where(done, u, u + du)
         small = jnp.max(jnp.abs(du)) < 1e-9 * (1 + jnp.max(jnp.abs(u + du)))
         # After a negligible update one more pass evaluates the residual and Jacobian there.
@@ -200,7 +199,7 @@ def _bordered_scalar(a, border):
         b, c = border
     n = a.shape[0]
     big = jnp.concatenate([jnp.concatenate([a, b[:, None]], axis=1), jnp.concatenate([c, jnp.zeros(1)])[None]], axis=0)
-    return _linalg.solve(big, jnp.zeros(n + 1).at[-1].set(1.0))[-1]
+    return jnp.linalg.solve(big, jnp.zeros(n + 1).at[-1].set(1.0))[-1]
 
 
 def _split(system, hb, u):

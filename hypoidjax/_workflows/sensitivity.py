@@ -33,7 +33,6 @@ import numpy as np
 from jax.scipy.linalg import lu_factor, lu_solve
 from jaxtyping import Array, Float, Int
 
-from .. import _linalg
 from .._fourier import basis, derivative_matrix
 from .._results import RESULTS
 from .._solvers.continuation import BIFURCATION_LABELS, continuation
@@ -213,7 +212,7 @@ def _newton(fun, u0, tol, max_steps):
     def body(c):
         u, k, _ = c
         r, jac = val_jac(u)
-        du = -_linalg.solve(jac, r)
+        du = -jnp.linalg.solve(jac, r)
         u_new = u + du
         small = jnp.max(jnp.abs(du)) < 1e-12 * (1 + jnp.max(jnp.abs(u_new)))
         return u_new, k + 1, small | (jnp.max(jnp.abs(r)) < 1e-3 * tol)
@@ -298,7 +297,7 @@ def peak_system(system: AbstractSystem, hb, u, tau_ref, measure: str = "rms", *,
     x, w = _split(hb, system, u)
     r, jx, jw = hb.linearise(system, x, w)
     a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), tau_ref[None, :]], axis=0)
-    tau = _linalg.solve(a, jnp.zeros(a.shape[0]).at[-1].set(1.0))
+    tau = jnp.linalg.solve(a, jnp.zeros(a.shape[0]).at[-1].set(1.0))
     amp = lambda v: response(system, hb, *_split(hb, system, v), measure, dof=dof, observable=observable)
     return jnp.concatenate([r, (jax.grad(amp)(u) @ tau)[None]])
 
@@ -311,7 +310,7 @@ def bordered_test(a, b, c):
     """
     n = a.shape[0]
     m = jnp.concatenate([jnp.concatenate([a, b[:, None]], axis=1), jnp.concatenate([c, jnp.zeros(1)])[None, :]], axis=0)
-    return _linalg.solve(m, jnp.zeros(n + 1).at[-1].set(1.0))[-1]
+    return jnp.linalg.solve(m, jnp.zeros(n + 1).at[-1].set(1.0))[-1]
 
 
 def second_compound(a):
