@@ -32,7 +32,7 @@ jax.config.update("jax_enable_x64", True)
 settings.register_profile("hypoidjax", max_examples=8, deadline=None, derandomize=True)
 settings.load_profile("hypoidjax")
 
-#: Node ids (or their prefixes, up to a parametrisation) of tests slower than about 20 s alone.
+#: Node ids (or their prefixes, up to a parametrisation; or whole files) of tests slower than about 20 s alone.
 SLOW = (
     "tests/test_propshaft.py::test_craig_bampton_of_shaft_converges",
     "tests/test_propshaft.py::test_planes_identical_and_timoshenko_lower",
@@ -68,6 +68,11 @@ SLOW = (
     "tests/test_properties.py::test_gear_pair_in_contact_is_linear",
     "tests/test_hbm_vs_ni.py::test_period1_hbm_matches_ni_within_1_percent",
     "tests/test_bifurcation.py::test_mathieu_period_doubling_boundaries",
+    "tests/test_sensitivity.py::test_fixed_omega_pair_every_leaf[max]",
+    "tests/test_condensed.py::test_condensed_equals_full_solution[driveline-2.2]",
+    "tests/test_cli_rotor.py::test_bad_frequencies_are_refused_by_option_before_computing[argv1---hz-min / --hz-max]",
+    "tests/test_configs.py::test_example_quick_frf_run[baseline]",
+    "tests/test_subharmonics.py",  # the whole file: its period-2 branch fixtures take 50 s
 )
 
 
@@ -75,7 +80,7 @@ def pytest_collection_modifyitems(config, items):
     slow = pytest.mark.slow
     for item in items:
         nodeid = item.nodeid.split("[", 1)[0]
-        if nodeid in SLOW or item.nodeid in SLOW:
+        if nodeid in SLOW or item.nodeid in SLOW or item.nodeid.split("::", 1)[0] in SLOW:
             item.add_marker(slow)
 
 
