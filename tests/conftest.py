@@ -73,6 +73,13 @@ SLOW = (
     "tests/test_cli_rotor.py::test_bad_frequencies_are_refused_by_option_before_computing[argv1---hz-min / --hz-max]",
     "tests/test_configs.py::test_example_quick_frf_run[baseline]",
     "tests/test_subharmonics.py",  # the whole file: its period-2 branch fixtures take 50 s
+    "tests/test_cli_rotor.py::test_rotor_sweep_writes_si_columns_and_resumes_after_an_interrupt",
+    "tests/test_core.py::test_floquet_with_switch_splitting_matches_the_exact_flow_map",
+    "tests/test_continuation.py::test_compilation_cache_is_written_then_reused_or_says_why_not",
+    "tests/test_condensed.py::test_condensed_equals_full_solution[chain-0.9]",
+    "tests/test_condensed.py::test_condensed_jacobian_matches_finite_differences[chain-1.3]",
+    "tests/test_fast_ni.py::test_three_dof_clearance_chain_against_reference",
+    "tests/test_mesh.py::test_reduction_same_frequency_and_static_deflection",
 )
 
 
