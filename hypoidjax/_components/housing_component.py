@@ -297,7 +297,7 @@ def housing_accelerations(system: Assembly, t, q, v, omega, name: str = "housing
     SI (``s/τ²``). Use `jax.vmap` over time samples.
     """
     comp, idx = _housing_slot(system, name)
-    a = jnp.linalg.inv(system.mass_matrix()) @ system.force(t, q, v, omega)
+    a = system.vector_field(t, jnp.concatenate([q, v]), omega)[system.ndof :]
     a_si = a * system.scaling.coordinate / system.scaling.time**2
     return comp.response(a_si[idx])
 

@@ -103,15 +103,12 @@ def _branch(rotor, hb, lo_hz, hi_hz, max_step):
 
 
 def _force_curve(rotor, br):
-    """``(Hz, RMS dynamic mesh force [N])`` along a branch, by the objective's own measure."""
-    from hypoidjax._workflows.design import _branch_response
+    """``(Hz, RMS dynamic mesh force [N])`` along a branch (the objective's measure, to rounding)."""
+    from hypoidjax._solvers.observables import branch_statistics
 
     n = int(br.n_points)
-    w = np.asarray(br.omega)[:n]
-    f = np.array(
-        [float(_branch_response(rotor, br.hb, br.coeffs[i], br.omega[i], "rms", 0, "mesh_force")) for i in range(n)]
-    )
-    return w * float(rotor.omega_to_hz(1.0)), f
+    f = np.asarray(branch_statistics(rotor, br)["mesh_force"]["rms"])[:n]
+    return np.asarray(br.omega)[:n] * float(rotor.omega_to_hz(1.0)), f
 
 
 def peak_character(design: RotorDesign, hb, max_step) -> dict:
