@@ -20,6 +20,13 @@ os.environ.setdefault("JAX_CPU_ENABLE_ASYNC_DISPATCH", "false")
 # Single-threaded Eigen in XLA's CPU operations (hypoidjax's import sets it too; see there).
 if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
+# The suite's time is mostly XLA compiling programs that run for milliseconds: LLVM's
+# optimisation level 0 takes about 20 % less CPU over the suite (test_core + test_integrate:
+# 154 -> 130 s, test_bifurcation: 52 -> 38 s) and leaves the results as they are (no fast-math
+# either way). HYPOIDJAX_TEST_OPT_LEVEL=2 restores XLA's default.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    level = os.environ.get("HYPOIDJAX_TEST_OPT_LEVEL", "0")
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" --xla_backend_optimization_level={level}").strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -80,6 +87,17 @@ SLOW = (
     "tests/test_condensed.py::test_condensed_jacobian_matches_finite_differences[chain-1.3]",
     "tests/test_fast_ni.py::test_three_dof_clearance_chain_against_reference",
     "tests/test_mesh.py::test_reduction_same_frequency_and_static_deflection",
+    # 14-50 s each in the default run of 2026-12-17 (400 s in all on 2 cores):
+    "tests/test_sensitivity.py::test_fixed_omega_pair_every_leaf[mean]",
+    "tests/test_configs.py::test_example_quick_frf_run[design_damping]",
+    "tests/test_geared_rotor.py::test_structure_identity_at_random_states[light]",
+    "tests/test_condensed.py::test_rigid_mode_gauge",
+    "tests/test_condensed.py::test_condensed_equals_full_solution[chain-1.6]",
+    "tests/test_craig_bampton.py::test_beam_reduction_converges_to_full_beam",
+    # 11-15 s each in the next run (289 s in all, at optimisation level 0):
+    "tests/test_condensed.py::test_structure_reproduces_force",
+    "tests/test_fast_ni.py::test_gear_pair_against_event_restarted_reference[baseline-0.95]",
+    "tests/test_integrate.py::test_accuracy_against_event_restarted_reference[baseline]",
 )
 
 
