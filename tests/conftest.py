@@ -20,13 +20,6 @@ os.environ.setdefault("JAX_CPU_ENABLE_ASYNC_DISPATCH", "false")
 # Single-threaded Eigen in XLA's CPU operations (hypoidjax's import sets it too; see there).
 if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
-# The suite's time is mostly XLA compiling programs that run for milliseconds: LLVM's
-# optimisation level 0 takes about 20 % less CPU over the suite (test_core + test_integrate:
-# 154 -> 130 s, test_bifurcation: 52 -> 38 s) and leaves the results as they are (no fast-math
-# either way). HYPOIDJAX_TEST_OPT_LEVEL=2 restores XLA's default.
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    level = os.environ.get("HYPOIDJAX_TEST_OPT_LEVEL", "0")
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" --xla_backend_optimization_level={level}").strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -99,6 +92,26 @@ SLOW = (
     "tests/test_fast_ni.py::test_gear_pair_against_event_restarted_reference[baseline-0.95]",
     "tests/test_integrate.py::test_accuracy_against_event_restarted_reference[baseline]",
 )
+
+
+def pytest_configure(config):
+    """The default run compiles XLA's programs at LLVM optimisation level 0.
+
+    Its time is mostly XLA compiling programs that run for milliseconds: level 0 takes about
+    20 % less CPU (test_core + test_integrate: 154 -> 130 s, test_bifurcation: 52 -> 38 s) and
+    leaves the results as they are (no fast-math either way). Programs run slower at level 0
+    (the ch3 branch solve 1.0 -> 2.6 s), so a run that selects the slow tests (long
+    integrations, studies) keeps XLA's default. Set before the first computation creates the
+    CPU client, which reads the flags; HYPOIDJAX_TEST_OPT_LEVEL overrides the level.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_backend_optimization_level" in flags:
+        return
+    level = os.environ.get("HYPOIDJAX_TEST_OPT_LEVEL")
+    if level is None and (config.getoption("markexpr", "") or "").strip() == "not slow":
+        level = "0"
+    if level is not None:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_backend_optimization_level={level}".strip()
 
 
 def pytest_collection_modifyitems(config, items):
