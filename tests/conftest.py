@@ -1,8 +1,9 @@
 """Test-suite configuration: float64, a non-interactive matplotlib, the `slow` marker, shared fixtures.
 
 The default run (``python -m pytest``, see ``addopts`` in pyproject.toml) deselects the tests
-marked ``slow``: those that take more than about 20 s on their own (notebooks, quick studies,
-long integrations, large beam models). ``python -m pytest -m slow`` runs them; ``.ci/run``
+marked ``slow``: those that take more than about 10 s on their own in the default run
+(notebooks, quick studies, long integrations, large beam models), chosen so that the default
+run stays within 5 minutes on 2 cores. ``python -m pytest -m slow`` runs them; ``.ci/run``
 runs both. Mark a new expensive test with ``@pytest.mark.slow``; `SLOW` below marks the
 existing ones by node id (measured with ``--durations``).
 """
@@ -32,7 +33,7 @@ jax.config.update("jax_enable_x64", True)
 settings.register_profile("hypoidjax", max_examples=8, deadline=None, derandomize=True)
 settings.load_profile("hypoidjax")
 
-#: Node ids (or their prefixes, up to a parametrisation; or whole files) of tests slower than about 20 s alone.
+#: Node ids (or prefixes up to a parametrisation, or whole files) of tests over about 10 s in the default run.
 SLOW = (
     "tests/test_propshaft.py::test_craig_bampton_of_shaft_converges",
     "tests/test_propshaft.py::test_planes_identical_and_timoshenko_lower",
