@@ -335,6 +335,16 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
     return u, mu, g, ok & bracketed & closed, k
 
 
+@eqx.filter_jit
+def _locate_point(system, hb, u_a, u_b, kind, opts: _LocateOptions):
+    """`_locate`'s ``(u, multipliers, test, converged, iterations)`` and every DOF's coefficients
+    ``(2R+1, ndof)`` at the located point, in one program (the continuation's records need them,
+    and computing them eagerly cost more than the locating itself on the rotor)."""
+    u, mu, g, ok, k = _locate(system, hb, u_a, u_b, kind, opts)
+    shape = tuple(hb.unknown_shape(system))
+    return u, mu, g, ok, k, hb.full_coeffs(system, u[:-1].reshape(shape), u[-1])
+
+
 def locate_options(
     hb, tol=1e-8, omega_tol=1e-9, stability=True, floquet_steps=None, dof=0, newton_steps=12, max_iterations=60
 ) -> _LocateOptions:

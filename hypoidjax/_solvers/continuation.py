@@ -36,7 +36,7 @@ from .._validation import check_int
 from .bifurcation import (
     KINDS,
     BifurcationPoint,
-    _locate,
+    _locate_point,
     bordered_newton,
     branch_tests,
     locate_options,
@@ -294,12 +294,7 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
     u_start = jnp.concatenate([x0.ravel(), omega_start[None]])
     n_mu = n_multipliers(system)
 
-    def multipliers(u):
-        if not opts.stability:
-            return jnp.full(n_mu, jnp.nan + 0j)
-        return point_multipliers(system, hb, u, shape, opts.floquet_steps)
-
-    bufs = dict(u=jnp.zeros((p, nu)), mu=jnp.zeros((p, n_mu), complex), it=jnp.zeros(p, int), ds=jnp.zeros(p))
+    bufs = dict(u=jnp.zeros((p, nu)), it=jnp.zeros(p, int), ds=jnp.zeros(p))
     e_omega = jnp.zeros(nu).at[-1].set(1.0)
     state = dict(
         i=jnp.asarray(0),
@@ -343,7 +338,6 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
             b = st["bufs"]
             new_bufs = dict(
                 u=b["u"].at[i].set(u_new),
-                mu=b["mu"].at[i].set(multipliers(u_new)),
                 it=b["it"].at[i].set(iters),
                 ds=b["ds"].at[i].set(tau_new[-1]),
             )
@@ -384,7 +378,25 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
         return jax.lax.switch(branch_index, (accept, overshoot, reject), None)
 
     st = jax.lax.while_loop(lambda st: ~st["done"], body, state)
-    return _statistics(system, hb, st["i"], st["bufs"], st["result"], shape, opts)
+    bufs = st["bufs"] | dict(mu=_branch_multipliers(system, hb, st["bufs"]["u"], st["i"], shape, n_mu, opts))
+    return _statistics(system, hb, st["i"], bufs, st["result"], shape, opts)
+
+
+def _branch_multipliers(system, hb, u, n, shape, n_mu, opts: _Options):
+    """Floquet multipliers ``(P, m)`` of the first `n` accepted points (NaN without stability).
+
+    Computed after the continuation loop, one point per iteration of a loop of their own: the
+    same monodromy ran about 1.8x slower inside the loop's accept branch (an XLA conditional)
+    than at the top level of a loop body, and nothing in the step control needs it.
+    """
+    mu = jnp.full((opts.max_points, n_mu), jnp.nan + 0j)
+    if not opts.stability:
+        return mu
+
+    def one(k, mu):
+        return mu.at[k].set(point_multipliers(system, hb, u[k], shape, opts.floquet_steps))
+
+    return jax.lax.fori_loop(0, n, one, mu)
 
 
 def _statistics(system, hb, n, bufs, result, shape, opts: _Options) -> Branch:
@@ -416,10 +428,9 @@ def _statistics(system, hb, n, bufs, result, shape, opts: _Options) -> Branch:
     )
 
 
-def _point_record(system, hb, kind, index, u, mu, g, ok, dof) -> BifurcationPoint:
-    u = np.asarray(u)
-    shape = tuple(hb.unknown_shape(system))
-    coeffs = np.asarray(hb.full_coeffs(system, jnp.asarray(u[:-1].reshape(shape)), jnp.asarray(u[-1])))
+def _point_record(hb, kind, index, u, mu, g, ok, coeffs, dof) -> BifurcationPoint:
+    """The record of one point ``u = [x, Ω]`` whose DOFs' coefficients are `coeffs` (host arrays)."""
+    u, coeffs = np.asarray(u), np.asarray(coeffs)
     c = coeffs[:, dof]
     phase = np.linspace(0.0, 2 * np.pi, 4 * hb.n_samples, endpoint=False)
     x = basis(phase, hb.n_harmonics) @ c
@@ -516,17 +527,20 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     omega = np.asarray(branch.omega)[:n]
     u = np.concatenate([unknowns, omega[:, None]], axis=1)
     lopts = _locate_opts(hb, opts, omega_tol)
-    fn = _locate if locate_fn is None else locate_fn
+    fn = _locate_point if locate_fn is None else locate_fn
 
     def locate(ua, ub, kind):
-        return fn(system, hb, jnp.asarray(ua), jnp.asarray(ub), jnp.asarray(KINDS.index(kind)), lopts)
+        """``(u, multipliers, test, converged, coeffs)`` of the located point."""
+        ua, ub = jnp.asarray(ua), jnp.asarray(ub)
+        u_, mu, g, ok, _, coeffs = fn(system, hb, ua, ub, jnp.asarray(KINDS.index(kind)), lopts)
+        return u_, mu, g, ok, coeffs
 
     located = []
     for i, kind in _brackets(branch, opts.stability):
         out = locate(u[i - 1], u[i], kind)
         if kind == "neimark-sacker" and not _is_neimark_sacker(out[1]):
             continue
-        located.append(_point_record(system, hb, kind, i, *out[:4], opts.dof))
+        located.append(_point_record(hb, kind, i, *out, opts.dof))
     located = _merge_folds(located, np.asarray(branch.domega_ds)[:n], fold_merge)
     label = np.zeros(opts.max_points, int)
     for pt in located:
@@ -534,13 +548,13 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     rms = np.asarray(branch.rms)[:n]
     k = int(np.argmax(rms))
     mu_k = np.asarray(branch.multipliers)[k]
-    peak = _point_record(system, hb, "peak", k, u[k], mu_k, np.nan, True, opts.dof)
+    peak = _point_record(hb, "peak", k, u[k], mu_k, np.nan, True, np.asarray(branch.coeffs[k]), opts.dof)
     # The RMS is only piecewise smooth along an AFT branch (samples crossing a kink of the
     # force), so the slope can change sign more than once between two points: take the largest
     # of the grid maximum and the located maxima on both sides of it.
     for a, b in ((k - 1, k), (k, k + 1)):
         if 0 <= a and b < n:
-            cand = _point_record(system, hb, "peak", b, *locate(u[a], u[b], "peak")[:4], opts.dof)
+            cand = _point_record(hb, "peak", b, *locate(u[a], u[b], "peak"), opts.dof)
             if bool(cand.converged) and float(cand.rms) > float(peak.rms):
                 peak = cand
     return eqx.tree_at(
@@ -702,7 +716,7 @@ def _run(p: dict, times: dict | None) -> Branch:
             hb = args[1]
             u = jnp.zeros(args[5].size + 1)
             lopts = _locate_opts(hb, opts, finish["omega_tol"])
-            locate_fn, _ = compiled_program(_locate, (system, hb, u, u, jnp.asarray(0), lopts), "locate")
+            locate_fn, _ = compiled_program(_locate_point, (system, hb, u, u, jnp.asarray(0), lopts), "locate")
         t1 = time.perf_counter()
         branch = jax.block_until_ready(loop(*args, opts))
         t2 = time.perf_counter()
