@@ -7,6 +7,7 @@ solve seconds, the compilation-cache status, result, located bifurcations and th
 """
 
 import sys
+import threading
 
 import numpy as np
 
@@ -110,6 +111,22 @@ def _observable_stats(system, branch):
     return branch_statistics(system, branch)
 
 
+def _prefetch_plotting() -> threading.Thread:
+    """Import matplotlib's figure machinery in a background thread (joined before plotting).
+
+    The import (about 0.6 s) then overlaps the loading and the run of the compiled branch,
+    which release the GIL; a repeated `frf` process is that much shorter.
+    """
+
+    def load():
+        import matplotlib.backends.backend_agg  # noqa: F401
+        import matplotlib.figure  # noqa: F401
+
+    thread = threading.Thread(target=load, name="hypoidjax-prefetch-matplotlib", daemon=True)
+    thread.start()
+    return thread
+
+
 def run_frf(spec: str, out, *, given: dict | None = None, cache: dict | None = None, progress=None) -> dict:
     """Compute and write the branch of `spec` (preset or TOML path) into folder `out`.
 
@@ -132,7 +149,9 @@ def run_frf(spec: str, out, *, given: dict | None = None, cache: dict | None = N
     out = prepare_output_dir(out)
     if progress is not None:
         progress(f"frf {spec}: compiling and continuing over Ω in [{s['omega_min']:.6g}, {s['omega_max']:.6g}] ...")
+    plotting = _prefetch_plotting()
     branch, timing = _timed_branch(system, s)
+    plotting.join()
     stats = _observable_stats(system, branch) if physical and len(branch) else None
     rows, columns, units = branch_table(branch, system, stats)
     write_csv(out / "branch.csv", rows, columns)
