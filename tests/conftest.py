@@ -22,6 +22,8 @@ os.environ.setdefault("JAX_CPU_ENABLE_ASYNC_DISPATCH", "false")
 if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
 
+import gc  # noqa: E402
+
 import jax  # noqa: E402
 import pytest  # noqa: E402
 from hypothesis import settings  # noqa: E402
@@ -32,6 +34,34 @@ jax.config.update("jax_enable_x64", True)
 # Property tests: few examples, no per-example deadline (the first example compiles).
 settings.register_profile("hypoidjax", max_examples=8, deadline=None, derandomize=True)
 settings.load_profile("hypoidjax")
+
+
+def _memory_maps() -> tuple[int, int]:
+    """``(maps of this process, the kernel's limit vm.max_map_count)``; ``(0, 0)`` off Linux."""
+    try:
+        with open("/proc/self/maps") as f:
+            n = sum(1 for _ in f)
+        with open("/proc/sys/vm/max_map_count") as f:
+            return n, int(f.read())
+    except (OSError, ValueError):
+        return 0, 0
+
+
+@pytest.fixture(autouse=True)
+def _release_compiled_programs():
+    """After a test, drop JAX's compiled programs if the process holds half its memory-map limit.
+
+    Every compiled XLA CPU program maps about 9 regions; a worker that runs many modules reached
+    the default limit of 65530 and XLA's compiler then failed with "Cannot allocate memory"
+    while memory was free. Clearing costs recompiles (of fixtures' programs too), so it is done
+    only when needed.
+    """
+    yield
+    n, limit = _memory_maps()
+    if limit and n > limit // 2:
+        jax.clear_caches()
+        gc.collect()
+
 
 #: Node ids (or prefixes up to a parametrisation, or whole files) of tests over about 10 s in the default run.
 SLOW = (
