@@ -117,6 +117,17 @@ class AbstractSystem(eqx.Module):
         """Nonlinear/time-varying rest ``g(t, Bᵀq, Bᵀq'; Ω)`` of shape ``(m,)`` (with a `structure`)."""
         raise NotImplementedError(f"{type(self).__name__} has no linear structure")
 
+    def frozen(self) -> "AbstractSystem":
+        """The same system with its constant parts evaluated once (default: itself).
+
+        Solvers call it at the top of their compiled functions, so that matrices assembled
+        from the parameters (a condensed shaft-bearing support, the rigid modes) are computed
+        once per call instead of in every iteration of their loops. The copy is a function of
+        this system's leaves inside the trace, so derivatives flow through it there; it is not
+        a substitute for this system as an input differentiated with respect to its parameters.
+        """
+        return self
+
     def variational_model(self) -> "AbstractSystem":
         """The system whose variational equation Floquet uses (default: itself)."""
         return self

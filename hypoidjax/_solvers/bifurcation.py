@@ -261,6 +261,7 @@ def _closed(sa, wa, sb, wb, opts):
 @eqx.filter_jit
 def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
     """Regula falsi (Illinois) on test function `kind` between two points of the curve."""
+    system = system.frozen()
     shape = tuple(hb.unknown_shape(system))
     chord = u_b - u_a
     length = jnp.linalg.norm(chord)

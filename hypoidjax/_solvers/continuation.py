@@ -286,6 +286,7 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
     """The compiled loop and the per-point statistics. Point 0 is solved by the same bordered
     Newton with the border ``±e_Ω`` (which pins Ω = `omega_start`), and so is the final point at
     the bound, so one traced corrector serves every point."""
+    system = system.frozen()
     shape = x0.shape
     nu = x0.size + 1
     p = opts.max_points

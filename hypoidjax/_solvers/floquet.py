@@ -301,6 +301,7 @@ def floquet(
     - `n_steps`: propagator steps per period (default: `default_floquet_steps(hb)`).
     - `tol`: stable if every multiplier has modulus ``<= 1 + tol``.
     """
+    system = system.frozen()
     mono = monodromy(
         system, hb, jnp.asarray(coeffs, float), jnp.asarray(omega, float), n_steps or default_floquet_steps(hb)
     )

@@ -285,6 +285,7 @@ def solve_hbm(
     (`hb.rigid_load`, the equations the gauge replaces) is below ``100 atol`` too.
     """
     check_excitation_periodic("solve_hbm", system)
+    system = system.frozen()
     omega = jnp.asarray(omega, float)
     x0 = _start_unknowns(system, hb, coeffs0, omega)
     fn = lambda x, w: hb.residual(system, x, w)

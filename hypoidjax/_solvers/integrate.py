@@ -391,6 +391,7 @@ def integrate_steady_state(system: AbstractSystem, omega, y0, n_transient, optio
     is a float array (traced, so one compilation serves every transient length;
     `options.n_transient` is not read). Works under `jax.vmap` and inside `jax.lax.scan`.
     """
+    system = system.frozen()
     if options.fixed_step:
         ts, ys, y_final, result, steps = _switch_record(system, omega, y0, n_transient, options)
     else:
@@ -462,6 +463,7 @@ def tangent_field(system: AbstractSystem, omega):
 
 @eqx.filter_jit
 def _lyapunov(system, omega, y0, v0, n_periods, options):
+    system = system.frozen()
     period = system.period(omega)
     term = dfx.ODETerm(tangent_field(system, omega))
     controller = dfx.PIDController(rtol=options.rtol, atol=options.atol)

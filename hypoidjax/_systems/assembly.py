@@ -176,6 +176,7 @@ class Assembly(AbstractSystem):
     - `scaling`: [`hypoidjax.Scaling`][] (default: SI).
     - `n_rigid`: number of free rigid-body motions (null space of the assembled stiffness);
       computed from the matrices when not given (static).
+    - `frozen_structure`: leave it ``None``; [`Assembly.frozen`][] sets it inside the solvers.
 
     Every matrix and force is evaluated in SI by the components and scaled here.
     """
@@ -186,6 +187,7 @@ class Assembly(AbstractSystem):
     component_names: tuple[str, ...] = eqx.field(static=True, default=None)
     scaling: Scaling = None
     n_rigid: int = eqx.field(static=True, default=None)
+    frozen_structure: LinearStructure | None = None
 
     def __post_init__(self):
         self.components = tuple(self.components)
@@ -321,7 +323,24 @@ class Assembly(AbstractSystem):
         """Internal time → seconds."""
         return t * self.scaling.time
 
+    def frozen(self) -> "Assembly":
+        """This assembly with its linear structure evaluated once (see `AbstractSystem.frozen`).
+
+        `structure`, `mass_matrix`, `basis` and `rigid_modes` then return the stored arrays, and
+        `force` is the structure's identity ``f_e - C q' - K q + B g(Bᵀq, Bᵀq')`` (equal to the
+        components' sum, tested) instead of every component's matrices again. An assembly
+        without a structure (a nonlinear component that is not reduced) is returned unchanged.
+        """
+        if self.frozen_structure is not None:
+            return self
+        s = self.structure()
+        if s is None:
+            return self
+        return eqx.tree_at(lambda a: a.frozen_structure, self, s, is_leaf=lambda x: x is None)
+
     def mass_matrix(self):
+        if self.frozen_structure is not None:
+            return self.frozen_structure.M
         return self._scaled(self.assembled("mass"), 0)
 
     def _local_force(self, c, m, t, q, v, omega, linear: bool = True, nonlinear: bool = True):
@@ -335,12 +354,19 @@ class Assembly(AbstractSystem):
         return f
 
     def force(self, t, q, v, omega):
+        s = self.frozen_structure
+        if s is not None:
+            b = s.basis
+            g = self.reduced_force(t, b.T @ q, b.T @ v, omega)
+            return self.external_force(t, omega) - s.C @ v - s.K @ q + b @ g
         ts, qs, vs, ws = self.to_si(t, q, v, omega)
         parts = [self._local_force(c, m, ts, qs, vs, ws) for c, m in zip(self.components, self.dof_maps)]
         return self.scaling.force_factor * self.scaling.coordinate * self._scatter(parts)
 
     def structure(self) -> LinearStructure | None:
         """``(M, C, K, B, rigid modes)`` in internal units, or ``None`` if a nonlinear component is not reduced."""
+        if self.frozen_structure is not None:
+            return self.frozen_structure
         if any(
             isinstance(c, AbstractNonlinearComponent) and not isinstance(c, AbstractReducedComponent)
             for c in self.components
@@ -356,6 +382,8 @@ class Assembly(AbstractSystem):
 
     def basis(self) -> Float[Array, "ndof m"]:
         """Block basis of the reduced components, internal units ``diag(s) B_SI / ℓ``."""
+        if self.frozen_structure is not None:
+            return self.frozen_structure.basis
         cols = []
         for c, m in zip(self.components, self.dof_maps):
             if isinstance(c, AbstractReducedComponent):
@@ -389,6 +417,8 @@ class Assembly(AbstractSystem):
         """The `n_rigid` null vectors of the internal stiffness, orthonormal, largest entry positive."""
         if self.n_rigid == 0:
             return jnp.zeros((self.ndof, 0))
+        if self.frozen_structure is not None:
+            return self.frozen_structure.rigid_modes
         k = self._scaled(self.assembled("stiffness"), 2)
         _, vecs = jnp.linalg.eigh(0.5 * (k + k.T))
         r = vecs[:, : self.n_rigid]

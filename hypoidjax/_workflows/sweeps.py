@@ -128,6 +128,8 @@ def _point(system, omega, y0, settings: _PointSettings) -> SweepResult:
 
 @eqx.filter_jit
 def _scan_sweep(system, omegas, y0, settings):
+    system = system.frozen()
+
     def body(y, omega):
         r = _point(system, omega, y, settings)
         # Carry the end state; after a failed point restart from the last good state.
@@ -264,6 +266,7 @@ def bifurcation_diagram(
 
 @eqx.filter_jit
 def _batched(system, omegas, y0s, settings):
+    system = system.frozen()
     per_ic = jax.vmap(lambda om, y0: _point(system, om, y0, settings), in_axes=(None, 0))
     return jax.vmap(per_ic, in_axes=(0, 0))(omegas, y0s)
 
