@@ -176,7 +176,7 @@ class Assembly(AbstractSystem):
     - `scaling`: [`hypoidjax.Scaling`][] (default: SI).
     - `n_rigid`: number of free rigid-body motions (null space of the assembled stiffness);
       computed from the matrices when not given (static).
-    - `frozen_structure`: leave it ``None``; [`Assembly.frozen`][] sets it inside the solvers.
+    - `frozen_structure`: leave it ``None``; `frozen()` sets it inside the solvers.
 
     Every matrix and force is evaluated in SI by the components and scaled here.
     """
