@@ -32,7 +32,7 @@ def done_ids(path: str) -> set[str]:
     return done
 
 
-def slow_ids(extra: list[str]) -> list[str]:
+def slow_ids() -> list[str]:
     """Ids of every test the slow selection collects."""
     out = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "--collect-only", "-m", "slow", "-n", "0", "-p", "no:timeout"],
@@ -46,7 +46,7 @@ def slow_ids(extra: list[str]) -> list[str]:
 def main() -> int:
     try:
         done = done_ids(sys.argv[1])
-        todo = [t for t in slow_ids(sys.argv[2:]) if t not in done]
+        todo = [t for t in slow_ids() if t not in done]
     except (OSError, ET.ParseError, subprocess.CalledProcessError) as e:
         print(f"rerun: cannot read the report or collect the slow tests: {e}", file=sys.stderr)
         return 3

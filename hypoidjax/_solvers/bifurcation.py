@@ -341,6 +341,7 @@ def _locate_point(system, hb, u_a, u_b, kind, opts: _LocateOptions):
     """`_locate`'s ``(u, multipliers, test, converged, iterations)`` and every DOF's coefficients
     ``(2R+1, ndof)`` at the located point, in one program (the continuation's records need them,
     and computing them eagerly cost more than the locating itself on the rotor)."""
+    system = system.frozen()
     u, mu, g, ok, k = _locate(system, hb, u_a, u_b, kind, opts)
     shape = tuple(hb.unknown_shape(system))
     return u, mu, g, ok, k, hb.full_coeffs(system, u[:-1].reshape(shape), u[-1])

@@ -115,7 +115,8 @@ def _prefetch_plotting() -> threading.Thread:
     """Import matplotlib's figure machinery in a background thread (joined before plotting).
 
     The import (about 0.6 s) then overlaps the loading and the run of the compiled branch,
-    which release the GIL; a repeated `frf` process is that much shorter.
+    which release the GIL (repeated runs beside CI: 5.9 -> 5.1 s wall, mean of three each,
+    noisy).
     """
 
     def load():
