@@ -16,6 +16,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._custom_types import DOFVector
+from ._spectral import StructureSpectrum, structure_spectrum
 
 
 class LinearStructure(eqx.Module):
@@ -37,6 +38,10 @@ class LinearStructure(eqx.Module):
       the ``m`` coordinates ``z = Bᵀ q`` only.
     - `rigid_modes`: ``(ndof, k)`` null vectors of ``K`` (free rigid-body motions, e.g. the
       free rotation of a driveline between engine and load); ``k`` may be 0.
+    - `spectrum`: ``None``, or the eigen-decomposition of the state matrix
+      (`StructureSpectrum` of `hypoidjax._spectral`, set by `with_spectrum`, as a frozen
+      system does): the condensed compliance and Floquet then need no solves or exponentials of
+      ``ndof``-sized matrices per frequency.
     """
 
     M: Float[Array, "ndof ndof"]
@@ -44,6 +49,14 @@ class LinearStructure(eqx.Module):
     K: Float[Array, "ndof ndof"]
     basis: Float[Array, "ndof m"]
     rigid_modes: Float[Array, "ndof k"]
+    spectrum: StructureSpectrum | None = None
+
+    def with_spectrum(self) -> "LinearStructure":
+        """This structure with its `spectrum` computed (one eigen-decomposition)."""
+        if self.spectrum is not None:
+            return self
+        spec = structure_spectrum(self.M, self.C, self.K, self.rigid_modes)
+        return eqx.tree_at(lambda s: s.spectrum, self, spec, is_leaf=lambda x: x is None)
 
 
 class AbstractSystem(eqx.Module):

@@ -232,6 +232,41 @@ def m_orthogonal_complement(system):
     return jnp.asarray(vt[phi.shape[1] :].T)
 
 
+class Spectral(AbstractSystem):
+    """`base` with its structure's spectrum stored (as a frozen assembly's): the condensed
+    compliance then comes from the eigen-decomposition instead of solves per Ω."""
+
+    base: AbstractSystem
+
+    @property
+    def ndof(self):
+        return self.base.ndof
+
+    def mass_matrix(self):
+        return self.base.mass_matrix()
+
+    def force(self, t, q, v, omega):
+        return self.base.force(t, q, v, omega)
+
+    def external_force(self, t, omega):
+        return self.base.external_force(t, omega)
+
+    def reduced_force(self, t, z, zdot, omega):
+        return self.base.reduced_force(t, z, zdot, omega)
+
+    def structure(self):
+        return self.base.structure().with_spectrum()
+
+    def rigid_modes(self):
+        return self.base.rigid_modes()
+
+    def reference_state(self):
+        return self.base.reference_state()
+
+    def switch_functions(self, q):
+        return self.base.switch_functions(q)
+
+
 R = 6
 
 
@@ -258,6 +293,55 @@ def test_condensed_equals_full_solution(hbs, make, omega):
     # the full residual of the condensed solution vanishes
     assert float(jnp.max(jnp.abs(full.residual(system, sc.coeffs, omega)))) < 1e-9
     np.testing.assert_allclose(cond.reduce_coeffs(system, sc.coeffs, omega), sc.unknowns, atol=1e-12)
+    # the compliance from the state matrix's eigen-decomposition (grounded rigid modes given
+    # back by Woodbury) gives the same solution as the solves per harmonic
+    ss = solve(Spectral(system), omega, cond)
+    assert bool(ss.converged)
+    np.testing.assert_allclose(ss.coeffs, sf.coeffs, atol=1e-9 * scale, rtol=0)
+
+
+@pytest.mark.parametrize("make, omega", [(chain, 0.05), (chain, 1.6), (driveline, 0.02), (driveline, 2.2)])
+def test_spectral_compliance_equals_solves(hbs, make, omega):
+    """Every part of the per-Ω compliance, down to a fundamental far below the rigid-mode grounding."""
+    _, cond = hbs
+    system = make()
+    a = eqx.filter_jit(cond.compliance)(system, jnp.asarray(omega))
+    b = eqx.filter_jit(cond.compliance)(Spectral(system), jnp.asarray(omega))
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_allclose(y, x, atol=1e-11 * max(1.0, float(np.max(np.abs(x), initial=0.0))), rtol=0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("make, omega", [(chain, 1.3), (driveline, 1.7)])
+def test_structured_monodromy_equals_dense_magnus(hbs, make, omega):
+    """Exponential collocation in the eigenbasis against the dense Magnus propagators: the same
+    monodromy at 2048 steps (to 1e-11 relative), and fourth-order convergence (error ratio
+    above 8 per halving) where the switch functions mark every kink (the driveline; the chain's
+    kink moves with its time-varying direction, so both methods converge slowly there)."""
+    from hypoidjax._solvers.floquet import _dense_monodromy, _structured_monodromy
+
+    full, _ = hbs
+    system = make()
+    sol = solve(system, omega, full)
+    assert bool(sol.converged)
+    w = jnp.asarray(omega)
+
+    def mono(method, n):
+        return eqx.filter_jit(lambda c, w: method(system, full, c, w, n))(sol.coeffs, w)
+
+    ref = mono(_dense_monodromy, 2048)
+    fine = mono(_structured_monodromy, 2048)
+    scale = float(jnp.max(jnp.abs(ref)))
+    np.testing.assert_allclose(fine, ref, atol=1e-11 * scale, rtol=0)
+    np.testing.assert_allclose(
+        np.sort_complex(np.asarray(system_multipliers(system, fine))),
+        np.sort_complex(np.asarray(system_multipliers(system, ref))),
+        atol=1e-11,
+    )
+    if make is driveline:
+        errs = [float(jnp.max(jnp.abs(mono(_structured_monodromy, n) - fine))) for n in (64, 128, 256)]
+        assert errs[0] / errs[1] > 8 and errs[1] / errs[2] > 8, errs
+        assert errs[0] < 1e-7 * scale, errs
 
 
 def test_condensed_linear_receptance_closed_form(hbs):

@@ -39,16 +39,20 @@ import jax.numpy as jnp
 
 from .. import _linalg
 from .._fourier import derivative_matrix
+from .._spectral import _gram_schmidt, harmonic_compliance
 from .._system import AbstractSystem
 from .hbm import HarmonicBalance
 
 
 def _orthonormal(phi):
-    """Orthonormal basis of the span of the columns of `phi` (k static; k = 0 passes through)."""
+    """Orthonormal basis of the span of the columns of `phi` (k static; k = 0 passes through).
+
+    Gram-Schmidt, as the stored spectrum's bordered stiffness uses, so that both compliance
+    paths give the rigid-mode loads the same signs.
+    """
     if phi.shape[1] == 0:
         return phi
-    q, _ = jnp.linalg.qr(phi)
-    return q
+    return _gram_schmidt(phi, jnp.eye(phi.shape[0]))
 
 
 def _mean_solve(k, phi, rhs):
@@ -162,16 +166,41 @@ class CondensedHarmonicBalance(eqx.Module):
         s = self._structure(system)
         b = s.basis
         n, m = b.shape
-        phi = _orthonormal(s.rigid_modes)
         fe = self._external_coeffs(system, omega)
         fe0, fer = _to_blocks(fe)  # (ndof,), (R, 2 ndof)
-        q0, lam0 = _mean_solve(s.K, phi, jnp.concatenate([b, fe0[:, None]], axis=1))
         wr = self.fundamental(omega) * jnp.arange(1, self.n_harmonics + 1, dtype=float)
+        if s.spectrum is not None:
+            return self._spectral_compliance(s, wr, b, fe0, fer)
+        phi = _orthonormal(s.rigid_modes)
+        q0, lam0 = _mean_solve(s.K, phi, jnp.concatenate([b, fe0[:, None]], axis=1))
         bb = jnp.zeros((2 * n, 2 * m)).at[:n, :m].set(b).at[n:, m:].set(b)
         rhs = jnp.concatenate([jnp.broadcast_to(bb, (self.n_harmonics, 2 * n, 2 * m)), fer[:, :, None]], axis=2)
         qr = _harmonic_solve(s, wr, rhs)
         qe = _from_blocks(q0[:, m], qr[:, :, 2 * m])
         return _Compliance(q0[:, :m], qr[:, :, : 2 * m], qe, lam0[:, m], lam0[:, :m])
+
+    @staticmethod
+    def _spectral_compliance(s, wr, b, fe0, fer) -> _Compliance:
+        """`compliance` from the structure's stored spectrum (a frozen system): no solves per Ω.
+
+        The mean through the stored inverse of the bordered stiffness, the harmonics through
+        `harmonic_compliance`; complex ``Q = H F`` with ``F = f_c - i f_s`` gives
+        ``q = Re Q cos + (-Im Q) sin``.
+        """
+        spec = s.spectrum
+        n, m = b.shape
+        rhs0 = jnp.concatenate([b, fe0[:, None]], axis=1)
+        q0 = spec.mean_inverse[:n, :n] @ rhs0
+        lam0 = spec.mean_inverse[n:, :n] @ rhs0
+        fc, fs = fer[:, :n], fer[:, n:]
+        rhs = jnp.concatenate([jnp.broadcast_to(b, (wr.shape[0], n, m)), (fc - 1j * fs)[:, :, None]], axis=2)
+        q = harmonic_compliance(spec, wr, rhs.astype(spec.x.dtype))  # (R, n, m + 1)
+        hb_, qe = q[:, :, :m], q[:, :, m]
+        hbr = jnp.concatenate(
+            [jnp.concatenate([hb_.real, hb_.imag], axis=2), jnp.concatenate([-hb_.imag, hb_.real], axis=2)], axis=1
+        )
+        qer = jnp.concatenate([qe.real, -qe.imag], axis=1)
+        return _Compliance(q0[:, :m], hbr, _from_blocks(q0[:, m], qer), lam0[:, m], lam0[:, :m])
 
     @staticmethod
     def _scale(system, comp: _Compliance):

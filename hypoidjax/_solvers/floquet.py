@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Complex, Float
 
+from .. import _linalg
 from .._fourier import basis, derivative_matrix
 from .._system import AbstractSystem
 from .hbm import HarmonicBalance
@@ -123,26 +124,195 @@ def _state(hb, coeffs, omega, t):
     return e @ coeffs, w * (e @ (jnp.asarray(derivative_matrix(hb.n_harmonics)) @ coeffs))
 
 
-def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_steps: int):
-    """Monodromy matrix ``(2 ndof, 2 ndof)`` over the period ``2πν/Ω`` of the solution `coeffs`.
+class _LowRank(eqx.Module):
+    """The variational equation of a `structure()` in its spectrum's eigenbasis.
 
-    For a system without switch functions: `n_steps` fourth-order Magnus steps. With
-    switch functions (kinks and jumps of the vector field, e.g. contact and side changes):
-    each step is split at the first switch crossing inside it (located by Newton on the
-    harmonic solution), each part is a Magnus step of a smooth field, and the saltation
-    matrix ``S = I + (f⁺ - f⁻) ∇gᵀ / (∇g · f⁻)`` is applied at the crossing; it is the
-    identity at kinks, where the field is continuous. The variational equation is that of
-    ``system.variational_model()`` (the sharp-switch model for a blended one).
+    ``A(t) = A_g + [0; M⁻¹B_a] J(t) [B_aᵀ 0; 0 B_aᵀ]`` with ``B_a = [B, u]`` and
+    ``J(t) = [[∂g/∂z, 0, ∂g/∂ż, 0], [0, ω_g² I, 0, 0]]`` (the reduced force's Jacobians and the
+    grounding of the rigid modes given back); in the eigenbasis ``A_g`` is ``diag(λ)``.
     """
-    vm = system.variational_model()
+
+    lam: Complex[Array, " n2"]
+    x: Complex[Array, "n2 n2"]
+    xinv: Complex[Array, "n2 n2"]
+    u_in: Complex[Array, "n2 ma"]  # X⁻¹ [0; M⁻¹ B_a]
+    v_q: Complex[Array, "ma n2"]  # B_aᵀ X[:ndof]
+    v_v: Complex[Array, "ma n2"]  # B_aᵀ X[ndof:]
+    ground: Float[Array, ""]  # ω_g²
+
+
+def _low_rank(vm) -> _LowRank:
+    s = vm.structure().with_spectrum()
+    spec = s.spectrum
+    n = vm.ndof
+    b = jnp.concatenate([s.basis, spec.ground_modes], axis=1).astype(spec.x.dtype)
+    return _LowRank(spec.lam, spec.x, spec.xinv, spec.win @ b, b.T @ spec.x[:n], b.T @ spec.x[n:], spec.ground)
+
+
+_GAUSS = (0.5 - math.sqrt(3.0) / 6.0, 0.5 + math.sqrt(3.0) / 6.0)
+
+
+def _stage_weights(z):
+    """Exponential Gauss-collocation weights for ``z = λh`` (any shape): ``(e^z, e^{c_i z}, a_ij, b_j)``.
+
+    ``a_ij = ∫₀^{c_i} e^{z(c_i-σ)} ℓ_j(σ) dσ``, ``b_j = ∫₀¹ e^{z(1-σ)} ℓ_j(σ) dσ`` with the linear
+    Lagrange polynomials ``ℓ_j`` through the two Gauss nodes, from
+    ``∫₀^c e^{z(c-σ)} dσ = (e^{cz} - 1)/z`` and ``∫₀^c e^{z(c-σ)} σ dσ = (e^{cz} - 1 - cz)/z²``
+    (Taylor series of ``φ₁, φ₂`` for ``|z| < 1/2``, 14 terms: below 10⁻¹⁶ relative).
+    """
+    c1, c2 = _GAUSS
+    small = jnp.abs(z) < 0.5
+    zs = jnp.where(small, 1.0, z)
+    out = []
+    for c in (c1, c2, 1.0):
+        e = jnp.exp(c * z)
+        w = c * z
+        t1, t2 = jnp.zeros_like(z), jnp.zeros_like(z)
+        for k in range(13, -1, -1):  # φ₁(w) = Σ wᵏ/(k+1)!, φ₂(w) = Σ wᵏ/(k+2)!
+            t1 = 1.0 / math.factorial(k + 1) + w * t1
+            t2 = 1.0 / math.factorial(k + 2) + w * t2
+        i0 = jnp.where(small, c * t1, (e - 1) / zs)
+        i1 = jnp.where(small, c**2 * t2, (e - 1 - c * zs) / zs**2)
+        out.append((e, ((c2 * i0 - i1) / (c2 - c1), (i1 - c1 * i0) / (c2 - c1))))
+    (e1, a1), (e2, a2), (e, b) = out
+    return e, (e1, e2), (a1, a2), b
+
+
+def _reduced_jacobians(vm, spec: _LowRank, t, q, v, omega):
+    """Row factors ``Ĵ(t) = J_q V_q + J_v V_v`` ``(k, ma, 2 ndof)`` at the instants `t` ``(k,)``."""
+    b = vm.structure().basis
+    gz, gzd = jax.vmap(jax.jacfwd(vm.reduced_force, argnums=(1, 2)), in_axes=(0, 0, 0, None))(t, q @ b, v @ b, omega)
+    m, ma = b.shape[1], spec.v_q.shape[0]
+    jq = jnp.zeros((t.shape[0], ma, ma)).at[:, :m, :m].set(gz)
+    jq = jq.at[:, m:, m:].set(spec.ground * jnp.eye(ma - m))
+    jv = jnp.zeros((t.shape[0], ma, ma)).at[:, :m, :m].set(gzd)
+    return jq @ spec.v_q + jv @ spec.v_v
+
+
+def _collocation_factors(vm, spec: _LowRank, hb, coeffs, omega, t0, h, weights=None):
+    """Propagators of the steps ``[t0, t0 + h]`` in the eigenbasis: ``diag(d) + L R`` (arrays of steps).
+
+    Exponential Gauss collocation with two stages: ``A₀`` exactly (the diagonal ``e^{λh}``), the
+    low-rank time-varying part ``U J(t) V`` collocated at the Gauss nodes; fourth order in ``h``
+    for a smooth ``J`` (the order of the Magnus steps it replaces, checked in the tests).
+    `weights`: `_stage_weights` of ``λh`` if known (default: computed). Returns ``d (k, 2n)``,
+    ``L (k, 2n, 2 ma)``, ``R (k, 2 ma, 2n)``.
+    """
+    c1, c2 = _GAUSS
+    tn = jnp.stack([t0 + c1 * h, t0 + c2 * h], axis=1)  # (k, 2)
+    q, v = _state(hb, coeffs, omega, tn.ravel())
+    jr = _reduced_jacobians(vm, spec, tn.ravel(), q, v, omega)
+    jr = jr.reshape(t0.shape[0], 2, *jr.shape[1:])  # (k, 2, ma, 2n)
+    ez, ec, a, bw = _stage_weights(h[:, None] * spec.lam[None, :]) if weights is None else weights
+    hh = h[:, None, None].astype(spec.x.dtype)
+    uin = spec.u_in[None]
+    blocks = [[hh * (jr[:, i] @ (a[i][j][:, :, None] * uin)) for j in range(2)] for i in range(2)]
+    ma = spec.u_in.shape[1]
+    s = jnp.eye(2 * ma) - jnp.block(blocks)
+    r0 = jnp.concatenate([jr[:, 0] * ec[0][:, None, :], jr[:, 1] * ec[1][:, None, :]], axis=1)
+    left = jnp.concatenate([bw[0][:, :, None] * uin, bw[1][:, :, None] * uin], axis=2) * hh
+    sinv = _linalg.inv(s)  # (k, 2 ma, 2 ma): cheaper than eliminating with the 2n columns of r0
+    return ez, left, sinv @ r0
+
+
+def _structured_monodromy(vm, hb, coeffs, omega, n_steps):
+    """`monodromy` for a system with a `structure()`: exponential collocation in A₀'s eigenbasis.
+
+    Same steps, switch splitting and saltation as the general path, but each propagator is
+    ``diag(e^{λh}) + L R`` of rank ``2 ma`` (``ma`` = reduced coordinates + rigid modes) and
+    the monodromy is accumulated by low-rank updates, ``O(n² ma)`` per step instead of the
+    ``O(n³)`` exponentials and products of dense ``2n x 2n`` matrices.
+    """
+    spec = _low_rank(vm)
     period = hb.period(omega)
     h = period / n_steps
     t0 = jnp.arange(n_steps) * h
-    if vm.switch_functions(jnp.zeros(vm.ndof)).shape[0] == 0:
-        props = expm_batch(_magnus4(vm, t0, jnp.full(n_steps, h), coeffs, hb, omega))
-        return _ordered_product(props)
+    n2 = spec.lam.shape[0]
+    nswitch = vm.switch_functions(jnp.zeros(vm.ndof)).shape[0]
+    if nswitch == 0:
+        d, left, right = _collocation_factors(vm, spec, hb, coeffs, omega, t0, jnp.full(n_steps, h))
 
+        def step(acc, f):
+            d, l, r = f
+            return d[:, None] * acc + l @ (r @ acc), None
+
+        acc, _ = jax.lax.scan(step, jnp.eye(n2, dtype=spec.x.dtype), (d, left, right))
+        return jnp.real(spec.x @ acc @ spec.xinv)
+
+    theta, k, has, g0 = _switch_fractions(vm, hb, coeffs, omega, t0, h)
+    ha, hb_ = theta * h, (1 - theta) * h
+    w1, w2 = _split_weights(spec.lam, ha, hb_, has, h)
+    f1 = _collocation_factors(vm, spec, hb, coeffs, omega, t0, ha, w1)
+    f2 = _collocation_factors(vm, spec, hb, coeffs, omega, t0 + ha, hb_, w2)
+    df, ry = _saltation_rank_one(vm, hb, coeffs, omega, t0 + ha, k, has, g0)
+    sl = (spec.xinv @ df.T.astype(spec.x.dtype)).T  # (k, 2n): X⁻¹ Δf / denominator
+    sr = ry.astype(spec.x.dtype) @ spec.x  # (k, 2n): ∇gᵀ X
+
+    d, left, right = _compose_step(f1, f2, sl, sr)
+
+    def step(acc, f):
+        d, l, r = f
+        return d[:, None] * acc + l @ (r @ acc), None
+
+    acc, _ = jax.lax.scan(step, jnp.eye(n2, dtype=spec.x.dtype), (d, left, right))
+    return jnp.real(spec.x @ acc @ spec.xinv)
+
+
+def _split_weights(lam, ha, hb_, has, h):
+    """`_stage_weights` of both parts of every step, computed only where they differ.
+
+    Steps without a switch crossing are split in the middle and share the weights of ``λh/2``;
+    those of the (at most ``n/4``) steps with a crossing are computed and scattered in. If more
+    steps cross, every step's weights are computed (an XLA conditional: one branch runs).
+    """
+    n = has.shape[0]
+    cap = max(1, n // 4)
+
+    def every(_):
+        return _stage_weights(ha[:, None] * lam[None]), _stage_weights(hb_[:, None] * lam[None])
+
+    def compact(_):
+        idx = jnp.nonzero(has, size=cap, fill_value=n)[0]
+        safe = jnp.minimum(idx, n - 1)
+        z = jnp.concatenate([ha[safe], hb_[safe]])[:, None] * lam[None]
+        wk = _stage_weights(z)
+        half = _stage_weights(0.5 * h * lam)
+
+        def place(base, part):
+            return jnp.broadcast_to(base, (n, *base.shape)).at[idx].set(part, mode="drop")
+
+        w1 = jax.tree.map(lambda b, p: place(b, p[:cap]), half, wk)
+        w2 = jax.tree.map(lambda b, p: place(b, p[cap:]), half, wk)
+        return w1, w2
+
+    return jax.lax.cond(jnp.sum(has) > cap, every, compact, None)
+
+
+def _compose_step(f1, f2, a, b):
+    """``(D₂ + L₂R₂)(I + a bᵀ)(D₁ + L₁R₁) = D₂D₁ + L R`` for arrays of steps (rank ``r₁ + r₂ + 1``).
+
+    With ``a' = D₂a + L₂(R₂a)`` (the saltation folded into the second part):
+    ``L = [D₂L₁ + L₂(R₂L₁) + a'(bᵀL₁), L₂, a']`` and ``R = [R₁; R₂D₁; bᵀD₁]``.
+    """
+    d1, l1, r1 = f1
+    d2, l2, r2 = f2
+    a2 = d2 * a + jnp.einsum("kij,kj->ki", l2, jnp.einsum("kij,kj->ki", r2, a))
+    bl1 = jnp.einsum("kj,kjr->kr", b, l1)
+    first = d2[:, :, None] * l1 + l2 @ (r2 @ l1) + a2[:, :, None] * bl1[:, None, :]
+    left = jnp.concatenate([first, l2, a2[:, :, None]], axis=2)
+    right = jnp.concatenate([r1, r2 * d1[:, None, :], (b * d1)[:, None, :]], axis=1)
+    return d2 * d1, left, right
+
+
+def _switch_fractions(vm, hb, coeffs, omega, t0, h):
+    """First switch crossing in each step ``[t0, t0 + h]``: fraction θ, which switch, whether any.
+
+    Located by a sign change at the step ends and three Newton steps on the harmonic
+    solution; steps without a crossing get θ = 1/2 (split in the middle, no saltation).
+    Also returns the switch values at the step starts ``(k, s)``.
+    """
     gfun = vm.switch_functions
+    n_steps = t0.shape[0]
     q_nodes, _ = _state(hb, coeffs, omega, jnp.arange(n_steps + 1) * h)
     gv = jax.vmap(gfun)(q_nodes)  # (n+1, nswitch)
     g0, g1 = gv[:-1], gv[1:]
@@ -163,12 +333,15 @@ def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_step
         return jnp.clip(theta - step, 0.0, 1.0), None
 
     theta, _ = jax.lax.scan(refine, theta, None, length=3)
-    ha, hb_ = theta * h, (1 - theta) * h
-    p1 = expm_batch(_magnus4(vm, t0, ha, coeffs, hb, omega))
-    p2 = expm_batch(_magnus4(vm, t0 + ha, hb_, coeffs, hb, omega))
+    return theta, k, has, g0
 
-    # Saltation at the crossings.
-    tc = t0 + ha
+
+def _saltation_rank_one(vm, hb, coeffs, omega, tc, k, has, g0):
+    """Saltation matrices ``S = I + a bᵀ`` at the crossings `tc`: ``a = (f⁺ - f⁻)/(∇g · f⁻)``, ``b = ∇g``.
+
+    Both zero where a step has no crossing (``S = I``); at kinks ``f⁺ = f⁻`` and ``S = I``.
+    """
+    gfun = vm.switch_functions
     q, v = _state(hb, coeffs, omega, tc)
     grad = jnp.take_along_axis(jax.vmap(jax.jacfwd(gfun))(q), k[:, None, None], axis=1)[:, 0]
     side = jnp.sign(jnp.take_along_axis(g0, k[:, None], axis=1)[:, 0])
@@ -182,9 +355,47 @@ def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_step
     dgdy = jnp.concatenate([grad, jnp.zeros_like(grad)], axis=-1)
     denom = jnp.sum(grad * v, axis=-1)
     denom = jnp.where(jnp.abs(denom) < 1e-12, jnp.where(denom < 0, -1e-12, 1e-12), denom)
-    salt = jnp.eye(y.shape[-1]) + (f_after - f_before)[:, :, None] * dgdy[:, None, :] / denom[:, None, None]
-    salt = jnp.where(has[:, None, None], salt, jnp.eye(y.shape[-1]))
+    a = jnp.where(has[:, None], (f_after - f_before) / denom[:, None], 0.0)
+    return a, jnp.where(has[:, None], dgdy, 0.0)
+
+
+def _dense_monodromy(vm, hb, coeffs, omega, n_steps):
+    """`monodromy` for any system: dense fourth-order Magnus propagators."""
+    period = hb.period(omega)
+    h = period / n_steps
+    t0 = jnp.arange(n_steps) * h
+    if vm.switch_functions(jnp.zeros(vm.ndof)).shape[0] == 0:
+        props = expm_batch(_magnus4(vm, t0, jnp.full(n_steps, h), coeffs, hb, omega))
+        return _ordered_product(props)
+    theta, k, has, g0 = _switch_fractions(vm, hb, coeffs, omega, t0, h)
+    ha, hb_ = theta * h, (1 - theta) * h
+    p1 = expm_batch(_magnus4(vm, t0, ha, coeffs, hb, omega))
+    p2 = expm_batch(_magnus4(vm, t0 + ha, hb_, coeffs, hb, omega))
+    a, b = _saltation_rank_one(vm, hb, coeffs, omega, t0 + ha, k, has, g0)
+    salt = jnp.eye(a.shape[-1]) + a[:, :, None] * b[:, None, :]
     return _ordered_product(p2 @ salt @ p1)
+
+
+def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_steps: int):
+    """Monodromy matrix ``(2 ndof, 2 ndof)`` over the period ``2πν/Ω`` of the solution `coeffs`.
+
+    For a system without switch functions: `n_steps` fourth-order steps. With switch
+    functions (kinks and jumps of the vector field, e.g. contact and side changes): each step
+    is split at the first switch crossing inside it (located by Newton on the harmonic
+    solution), each part is a step of a smooth field, and the saltation matrix
+    ``S = I + (f⁺ - f⁻) ∇gᵀ / (∇g · f⁻)`` is applied at the crossing; it is the identity at
+    kinks, where the field is continuous. The variational equation is that of
+    ``system.variational_model()`` (the sharp-switch model for a blended one).
+
+    Systems with a `structure()` (linear part plus a few reduced coordinates) are propagated
+    by exponential collocation in the eigenbasis of the constant part (`_structured_monodromy`,
+    with the structure's stored spectrum on a frozen system); others by dense
+    fourth-order Magnus steps ``exp(h/2 (A1 + A2) - √3 h²/12 [A1, A2])``.
+    """
+    vm = system.variational_model()
+    if vm.structure() is not None:
+        return _structured_monodromy(vm, hb, coeffs, omega, n_steps)
+    return _dense_monodromy(vm, hb, coeffs, omega, n_steps)
 
 
 def default_floquet_steps(hb: HarmonicBalance) -> int:

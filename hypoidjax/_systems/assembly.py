@@ -336,7 +336,7 @@ class Assembly(AbstractSystem):
         s = self.structure()
         if s is None:
             return self
-        return eqx.tree_at(lambda a: a.frozen_structure, self, s, is_leaf=lambda x: x is None)
+        return eqx.tree_at(lambda a: a.frozen_structure, self, s.with_spectrum(), is_leaf=lambda x: x is None)
 
     def mass_matrix(self):
         if self.frozen_structure is not None:
