@@ -52,8 +52,8 @@ def main():
     rotor = table_5_1_rotor(load="light", bearings="ti")
     lo, hi = float(rotor.hz_to_omega(20.0)), float(rotor.hz_to_omega(800.0))
 
-    def branch(hb, max_points=2000):
-        return lambda: hj.continuation(rotor, lo, hi, hb=hb, max_points=max_points)
+    def branch(hb, max_points=2000, **kw):
+        return lambda: hj.continuation(rotor, lo, hi, hb=hb, max_points=max_points, **kw)
 
     cond = CondensedHarmonicBalance(r)
     b, cold = timed(lambda: branch(cond)())
@@ -92,6 +92,19 @@ def main():
         f"(b) full 14-DOF HBM, first {k} points: warm {full_warm:.3f} s vs condensed {cond_warm_k:.3f} s "
         f"-> condensed {full_warm / cond_warm_k:.1f}x faster (cold {full_cold:.1f} s vs {cond_k_cold:.1f} s; "
         f"max |ΔΩ| of the points {same:.1e})"
+    )
+    plain = dict(stability=False, locate=False)
+    full_hbm = best(lambda: branch(full, k, **plain)().omega, args.repeats + 1)
+    cond_hbm = best(lambda: branch(cond, k, **plain)().omega, args.repeats + 1)
+    print(
+        f"    harmonic balance alone (no Floquet, no locating), same points: full {full_hbm:.3f} s vs "
+        f"condensed {cond_hbm:.3f} s -> {full_hbm / cond_hbm:.1f}x"
+    )
+    cond_plain = best(lambda: branch(cond, **plain)().omega, args.repeats)
+    cond_nolocate = best(lambda: branch(cond, locate=False)().omega, args.repeats)
+    print(
+        f"    whole branch warm: {cond_plain:.3f} s harmonic balance alone, {cond_nolocate:.3f} s with "
+        f"Floquet, {warm:.3f} s with locating too"
     )
 
     d = b.to_numpy()

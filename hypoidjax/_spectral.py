@@ -46,12 +46,17 @@ class StructureSpectrum(eqx.Module):
     mean_inverse: Float[Array, "nk nk"]
 
 
+MAX_CONDITION = 1e7  # 1-norm condition number of the eigenvectors above which the spectrum is refused
+
+
 def structure_spectrum(m_mat, c_mat, k_mat, rigid_modes) -> StructureSpectrum:
     """[`StructureSpectrum`][hypoidjax._spectral.StructureSpectrum] of ``(M, C, K)`` with rigid modes ``Φ (n, k)``.
 
     ω_g² = 10⁻⁶ tr K / tr M: any positive value is exact; a small one keeps the Woodbury
     correction of the compliance free of cancellation at the lowest harmonic frequencies,
     at the price of an eigenvector condition number near 1/ω_g (about 10³ on the geared rotor).
+    A condition number above `MAX_CONDITION` (a defective state matrix) is a runtime error
+    (`eqx.error_if`), never a silently inaccurate spectrum.
     """
     n = m_mat.shape[0]
     minv = _linalg.inv(m_mat)
@@ -66,6 +71,15 @@ def structure_spectrum(m_mat, c_mat, k_mat, rigid_modes) -> StructureSpectrum:
     a0 = jnp.block([[jnp.zeros((n, n)), jnp.eye(n)], [-minv @ kg, -minv @ c_mat]])
     lam, x = jax.lax.linalg.eig(a0, compute_left_eigenvectors=False, enable_eigvec_derivs=True)
     xinv = _linalg.inv(x)
+    condition = jnp.max(jnp.sum(jnp.abs(x), axis=0)) * jnp.max(jnp.sum(jnp.abs(xinv), axis=0))
+    xinv = eqx.error_if(
+        xinv,
+        ~(condition < MAX_CONDITION),
+        "the structure's state matrix is (nearly) defective: its eigenvectors' condition number "
+        "exceeds 1e7, so the eigenbasis compliance and Floquet would be inaccurate. A free "
+        "rigid-body motion that `rigid_modes()` does not declare, or an exactly critically damped "
+        "mode, does this; declare the rigid modes.",
+    )
     win = xinv[:, n:] @ minv.astype(x.dtype)
     if nk:
         phio = _gram_schmidt(phi, jnp.eye(n))

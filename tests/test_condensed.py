@@ -311,6 +311,15 @@ def test_spectral_compliance_equals_solves(hbs, make, omega):
         np.testing.assert_allclose(y, x, atol=1e-11 * max(1.0, float(np.max(np.abs(x), initial=0.0))), rtol=0)
 
 
+def test_defective_state_matrix_is_refused():
+    """An undeclared free rotation makes the state matrix defective: the spectrum says so."""
+    s = driveline().structure()
+    undeclared = LinearStructure(s.M, s.C, s.K, s.basis, jnp.zeros((s.M.shape[0], 0)))
+    with pytest.raises(Exception, match="defective"):
+        jax.block_until_ready(undeclared.with_spectrum().spectrum.xinv)
+    assert s.with_spectrum().spectrum.xinv.shape == (10, 10)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("make, omega", [(chain, 1.3), (driveline, 1.7)])
 def test_structured_monodromy_equals_dense_magnus(hbs, make, omega):
