@@ -47,6 +47,12 @@ class StructureSpectrum(eqx.Module):
 
 
 MAX_CONDITION = 1e7  # 1-norm condition number of the eigenvectors above which the spectrum is refused
+_DEFECTIVE = (
+    "the structure's state matrix is (nearly) defective: its eigenvectors' condition number is "
+    "{condition:.3g}, above 1e7, so the eigenbasis compliance and Floquet would be inaccurate. A free "
+    "rigid-body motion that `rigid_modes()` does not declare, or an exactly critically damped mode, "
+    "does this; declare the rigid modes."
+)
 
 
 def structure_spectrum(m_mat, c_mat, k_mat, rigid_modes) -> StructureSpectrum:
@@ -55,8 +61,9 @@ def structure_spectrum(m_mat, c_mat, k_mat, rigid_modes) -> StructureSpectrum:
     ω_g² = 10⁻⁶ tr K / tr M: any positive value is exact; a small one keeps the Woodbury
     correction of the compliance free of cancellation at the lowest harmonic frequencies,
     at the price of an eigenvector condition number near 1/ω_g (about 10³ on the geared rotor).
-    A condition number above `MAX_CONDITION` (a defective state matrix) is a runtime error
-    (`eqx.error_if`), never a silently inaccurate spectrum.
+    A condition number above `MAX_CONDITION` (a defective state matrix) is refused, never a
+    silently inaccurate spectrum: a `ValueError` naming it when called with concrete arrays, NaN
+    factors inside a trace (the solvers then report their failure codes).
     """
     n = m_mat.shape[0]
     minv = _linalg.inv(m_mat)
@@ -72,14 +79,11 @@ def structure_spectrum(m_mat, c_mat, k_mat, rigid_modes) -> StructureSpectrum:
     lam, x = jax.lax.linalg.eig(a0, compute_left_eigenvectors=False, enable_eigvec_derivs=True)
     xinv = _linalg.inv(x)
     condition = jnp.max(jnp.sum(jnp.abs(x), axis=0)) * jnp.max(jnp.sum(jnp.abs(xinv), axis=0))
-    xinv = eqx.error_if(
-        xinv,
-        ~(condition < MAX_CONDITION),
-        "the structure's state matrix is (nearly) defective: its eigenvectors' condition number "
-        "exceeds 1e7, so the eigenbasis compliance and Floquet would be inaccurate. A free "
-        "rigid-body motion that `rigid_modes()` does not declare, or an exactly critically damped "
-        "mode, does this; declare the rigid modes.",
-    )
+    if not isinstance(condition, jax.core.Tracer) and not condition < MAX_CONDITION:
+        raise ValueError(_DEFECTIVE.format(condition=float(condition)))
+    # Inside a trace: NaN, so that the solvers report their failure codes (a host callback
+    # such as `eqx.error_if` would make the compiled loops unserialisable for the program cache).
+    xinv = jnp.where(condition < MAX_CONDITION, xinv, jnp.nan)
     win = xinv[:, n:] @ minv.astype(x.dtype)
     if nk:
         phio = _gram_schmidt(phi, jnp.eye(n))

@@ -315,9 +315,11 @@ def test_defective_state_matrix_is_refused():
     """An undeclared free rotation makes the state matrix defective: the spectrum says so."""
     s = driveline().structure()
     undeclared = LinearStructure(s.M, s.C, s.K, s.basis, jnp.zeros((s.M.shape[0], 0)))
-    with pytest.raises(Exception, match="defective"):
-        jax.block_until_ready(undeclared.with_spectrum().spectrum.xinv)
-    assert s.with_spectrum().spectrum.xinv.shape == (10, 10)
+    with pytest.raises(ValueError, match="defective"):
+        undeclared.with_spectrum()
+    traced = jax.jit(lambda u: u.with_spectrum().spectrum.xinv)(undeclared)
+    assert bool(jnp.all(jnp.isnan(traced)))
+    assert bool(jnp.all(jnp.isfinite(jax.jit(lambda u: u.with_spectrum().spectrum.xinv)(s))))
 
 
 @pytest.mark.slow
