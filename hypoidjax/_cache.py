@@ -248,7 +248,11 @@ def compiled_program(fn, args: tuple, name: str):
             box["template"] = jax.tree_util.tree_map(lambda x: _Slot() if eqx.is_array(x) else x, out)
             return [x for x in jax.tree_util.tree_leaves(out) if eqx.is_array(x)]
 
-        exported = jax.export.export(jax.jit(flat))(*leaves)
+        try:
+            exported = jax.export.export(jax.jit(flat))(*leaves)
+        except Exception:  # e.g. a host callback (an `eqx.error_if` in a component): not exportable
+            _PROGRAMS[key] = compiled = fn.lower(*args).compile()
+            return compiled, None
         template = box["template"]
         try:
             blob = pickle.dumps((exported.serialize(), template), protocol=4)

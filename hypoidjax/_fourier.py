@@ -48,6 +48,21 @@ def derivative_matrix(n_harmonics: int) -> np.ndarray:
     return d
 
 
+def series_value(coeffs, phase, derivative: int = 0):
+    """``f(φ)`` (or its `derivative`-th derivative) of the coefficients ``[mean, cos 1, sin 1, ...]``.
+
+    What `FourierSeries.__call__` evaluates, without building a module: code that runs under a
+    trace (forces inside the solvers) calls it directly, because a module built there validates
+    its traced coefficients with a runtime check (a host callback, which the program cache
+    cannot serialise).
+    """
+    c = jnp.asarray(coeffs, float)
+    a = (c.shape[0] - 1) // 2
+    if derivative:
+        c = jnp.asarray(np.linalg.matrix_power(derivative_matrix(a), derivative)) @ c
+    return basis(jnp.asarray(phase, float), a) @ c
+
+
 class FourierSeries(eqx.Module):
     """A periodic function of phase φ (radians), ``f(φ) = c0 + Σ (c_{2a-1} cos aφ + c_{2a} sin aφ)``.
 
@@ -93,12 +108,7 @@ class FourierSeries(eqx.Module):
 
     def __call__(self, phase, derivative: int = 0):
         """Value (or `derivative`-th derivative in φ) at `phase`."""
-        a = self.n_harmonics
-        c = self.coeffs
-        if derivative:
-            dm = jnp.asarray(np.linalg.matrix_power(derivative_matrix(a), derivative))
-            c = dm @ c
-        return basis(jnp.asarray(phase, float), a) @ c
+        return series_value(self.coeffs, phase, derivative)
 
     def normalised(self) -> "FourierSeries":
         """The series divided by its mean (the seed's normalisation, eq 3.19ff)."""

@@ -122,8 +122,13 @@ import json, sys
 import numpy as np
 import hypoidjax as hj
 hj.enable_compilation_cache()
-system = hj.Duffing() if sys.argv[1] == "package" else type("Mine", (hj.Duffing,), {})()
-b, _ = hj.timed_continuation(system, 0.5, 2.0, harmonics=1, samples=16, max_points=200)
+if sys.argv[1] == "rotor":
+    system = hj.preset("ch5-light-ti")
+    lo, hi = float(system.hz_to_omega(300.0)), float(system.hz_to_omega(320.0))
+    b, _ = hj.timed_continuation(system, lo, hi, harmonics=2, max_points=50)
+else:
+    system = hj.Duffing() if sys.argv[1] == "package" else type("Mine", (hj.Duffing,), {})()
+    b, _ = hj.timed_continuation(system, 0.5, 2.0, harmonics=1, samples=16, max_points=200)
 s = hj.cache_status()
 print(json.dumps({"read": s["programs_read"], "written": s["programs_written"],
                   "rms": np.asarray(b.rms)[: len(b)].tolist(), "folds": [float(p.omega) for p in b.bifurcations()]}))
@@ -149,3 +154,16 @@ def test_stored_programs_skip_the_trace_and_give_the_same_branch(tmp_path):
     mine = _program(env, "user")
     assert (mine["read"], mine["written"]) == (0, 0)
     assert np.allclose(mine["rms"], first["rms"], rtol=0, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_stored_programs_of_an_assembly(tmp_path):
+    """The geared rotor's loop and locator are stored too: its forces build no module under the
+    trace (a module's runtime validation is a host callback, which `jax.export` refuses; that
+    crashed every cached rotor continuation before)."""
+    env = {"HYPOIDJAX_CACHE_DIR": str(tmp_path), "HYPOIDJAX_NO_CACHE": ""}
+    first = _program(env, "rotor")
+    assert (first["read"], first["written"]) == (0, 2)
+    second = _program(env, "rotor")
+    assert (second["read"], second["written"]) == (2, 0)
+    assert second["rms"] == first["rms"]

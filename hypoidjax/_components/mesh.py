@@ -30,7 +30,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._fourier import FourierSeries
+from .._fourier import series_value
 from .._physics import backlash as deadzone
 from .._validation import check_array, check_finite, check_positive
 
@@ -46,8 +46,8 @@ def _vec_coeffs(v):
 def _eval(coeffs, phase, derivative=0):
     """Evaluate coefficient rows at `phase` (scalar): ``(...,)`` for ``(..., ncoeff)``."""
     if coeffs.ndim == 1:
-        return FourierSeries(coeffs)(phase, derivative)
-    return jnp.stack([FourierSeries(c)(phase, derivative) for c in coeffs])
+        return series_value(coeffs, phase, derivative)
+    return jnp.stack([series_value(c, phase, derivative) for c in coeffs])
 
 
 class MeshFlank(eqx.Module):
@@ -142,14 +142,14 @@ class MeshModel(eqx.Module):
         drive-flank δ; ``λ'`` terms are neglected (the text's assumption).
         """
         hp_d, hg_d = self.drive.h_vectors(phase)
-        x_d = hp_d @ q_p + hg_d @ q_g - FourierSeries(self.drive.te)(phase)
+        x_d = hp_d @ q_p + hg_d @ q_g - series_value(self.drive.te, phase)
         use_drive = x_d >= self.side_switch * self.backlash
 
         def flank_force(fl):
             hp, hg = fl.h_vectors(phase)
             d, dd = hp @ q_p + hg @ q_g, hp @ v_p + hg @ v_g
-            e0, de0 = FourierSeries(fl.te)(phase), FourierSeries(fl.te)(phase, 1) * phase_rate
-            k, c = FourierSeries(fl.stiffness)(phase), FourierSeries(fl.damping)(phase)
+            e0, de0 = series_value(fl.te, phase), series_value(fl.te, phase, 1) * phase_rate
+            k, c = series_value(fl.stiffness, phase), series_value(fl.damping, phase)
             return k * deadzone(d - e0, self.backlash) + c * (dd - de0), hp, hg
 
         fd, hpd, hgd = flank_force(self.drive)

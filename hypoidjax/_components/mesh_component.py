@@ -18,7 +18,7 @@ may vary with φ. A time-varying geometry uses the identity basis (m = 12).
 import equinox as eqx
 import jax.numpy as jnp
 
-from .._fourier import FourierSeries
+from .._fourier import series_value
 from .._physics import backlash as deadzone
 from .._systems.assembly import AbstractReducedComponent
 from .mesh import MeshModel
@@ -75,9 +75,8 @@ class MeshComponent(AbstractReducedComponent):
 
     def _flank_force(self, flank: str, z, zdot, phase, rate):
         fl = getattr(self.mesh, flank)
-        te = FourierSeries(fl.te)
-        e0, de0 = te(phase), te(phase, 1) * rate
-        k, c = FourierSeries(fl.stiffness)(phase), FourierSeries(fl.damping)(phase)
+        e0, de0 = series_value(fl.te, phase), series_value(fl.te, phase, 1) * rate
+        k, c = series_value(fl.stiffness, phase), series_value(fl.damping, phase)
         return k * deadzone(z - e0, self.mesh.backlash) + c * (zdot - de0), z - e0
 
     def mesh_force(self, t, q, v, omega):
