@@ -227,17 +227,9 @@ def _structured_monodromy(vm, hb, coeffs, omega, n_steps):
     period = hb.period(omega)
     h = period / n_steps
     t0 = jnp.arange(n_steps) * h
-    n2 = spec.lam.shape[0]
     nswitch = vm.switch_functions(jnp.zeros(vm.ndof)).shape[0]
     if nswitch == 0:
-        d, left, right = _collocation_factors(vm, spec, hb, coeffs, omega, t0, jnp.full(n_steps, h))
-
-        def step(acc, f):
-            d, l, r = f
-            return d[:, None] * acc + l @ (r @ acc), None
-
-        acc, _ = jax.lax.scan(step, jnp.eye(n2, dtype=spec.x.dtype), (d, left, right))
-        return jnp.real(spec.x @ acc @ spec.xinv)
+        return _accumulate(spec, _collocation_factors(vm, spec, hb, coeffs, omega, t0, jnp.full(n_steps, h)))
 
     theta, k, has, g0 = _switch_fractions(vm, hb, coeffs, omega, t0, h)
     ha, hb_ = theta * h, (1 - theta) * h
@@ -248,13 +240,17 @@ def _structured_monodromy(vm, hb, coeffs, omega, n_steps):
     sl = (spec.xinv @ df.T.astype(spec.x.dtype)).T  # (k, 2n): X⁻¹ Δf / denominator
     sr = ry.astype(spec.x.dtype) @ spec.x  # (k, 2n): ∇gᵀ X
 
-    d, left, right = _compose_step(f1, f2, sl, sr)
+    return _accumulate(spec, _compose_step(f1, f2, sl, sr))
+
+
+def _accumulate(spec: _LowRank, factors):
+    """The monodromy from the steps' ``(d, L, R)``: ``X (Π diag(d) + L R) X⁻¹``, by low-rank updates."""
 
     def step(acc, f):
         d, l, r = f
         return d[:, None] * acc + l @ (r @ acc), None
 
-    acc, _ = jax.lax.scan(step, jnp.eye(n2, dtype=spec.x.dtype), (d, left, right))
+    acc, _ = jax.lax.scan(step, jnp.eye(spec.lam.shape[0], dtype=spec.x.dtype), factors)
     return jnp.real(spec.x @ acc @ spec.xinv)
 
 
