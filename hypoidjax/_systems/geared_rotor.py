@@ -36,7 +36,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.linalg
 
 from .._components.bodies import Inertia, LinearElement, RigidBody, TorsionalShaft
 from .._components.mesh import MeshModel
@@ -91,6 +90,8 @@ def modal_damping_matrix(M, K, ratio, rtol: float = 1e-9):
 
     Computed with SciPy from concrete matrices (a build-time constant).
     """
+    import scipy.linalg  # deferred: 0.12 s of every import of hypoidjax otherwise
+
     m = np.asarray(M, float)
     k = np.asarray(K, float)
     lam, phi = scipy.linalg.eigh(0.5 * (k + k.T), 0.5 * (m + m.T))
@@ -227,6 +228,8 @@ def linear_modes(system: Assembly, n: int | None = None):
     ti = system.time_invariant()
     m = ti._assembled_numpy("mass")
     k = ti._assembled_numpy("stiffness")
+    import scipy.linalg
+
     lam, phi = scipy.linalg.eigh(0.5 * (k + k.T), 0.5 * (m + m.T))
     keep = np.arange(system.n_rigid, lam.size)
     if n is not None:

@@ -19,17 +19,21 @@ its step is retried smaller; it is never used as an objective value.
 """
 
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from .._results import RESULTS
 from .._solvers.continuation import continuation
 from .._system import AbstractSystem
 from .sensitivity import nondifferentiable, response, solve_periodic
+
+
+if TYPE_CHECKING:  # optax is the caller's: importing it costs every process 0.06 s
+    import optax
 
 
 class Evaluation(eqx.Module):
@@ -106,7 +110,7 @@ def optimise_design(
     upper: Sequence[float],
     *,
     start=None,
-    optimiser: optax.GradientTransformation | None = None,
+    optimiser: "optax.GradientTransformation | None" = None,
     steps: int = 30,
     penalty: Callable | None = None,
     tol: float = 1e-6,
