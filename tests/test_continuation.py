@@ -86,7 +86,7 @@ def test_start_takes_full_coefficients_and_refuses_other_shapes(duffing):
 
 def test_timed_continuation_solves_once_and_matches(duffing, up):
     b, times = hj.timed_continuation(duffing, 0.5, 2.0, max_step_omega=0.01, **KW)
-    assert set(times) == {"compile_s", "solve_s", "locate_s"}
+    assert set(times) == {"compile_s", "solve_s", "locate_s", "overlap_s"}
     assert all(v >= 0 for v in times.values()) and times["solve_s"] >= times["locate_s"]
     assert np.array_equal(np.asarray(b.omega), np.asarray(up.omega))
     assert [float(p.omega) for p in b.bifurcations()] == [float(p.omega) for p in up.bifurcations()]

@@ -18,6 +18,7 @@ located between neighbouring points by a second, small compiled function
 ([`hypoidjax.locate_bifurcation`][]).
 """
 
+import concurrent.futures
 import dataclasses
 import inspect
 import time
@@ -587,12 +588,22 @@ def _discretisation(system, hb, formulation, harmonics, samples, subharmonic):
     return HarmonicBalance(harmonics, samples, subharmonic)
 
 
+@eqx.filter_jit
+def _initial_unknowns(hb, system):
+    """`hb.initial_coeffs(system)` as one compiled call.
+
+    Evaluated eagerly, its dozen small operations each compile on their own in a new process
+    (0.5 s of a repeated `hypoidjax frf ch3-baseline` run, measured with py-spy); one program is
+    one compile.
+    """
+    return jnp.asarray(hb.initial_coeffs(system), float)
+
+
 def _start_unknowns(system, hb, start, omega):
     """The start unknowns from `start` (all DOFs' coefficients or the unknowns themselves)."""
     shape = tuple(hb.unknown_shape(system))
     if start is None:
-        x0 = jnp.asarray(hb.initial_coeffs(system), float)
-        return x0.reshape(shape)
+        return _initial_unknowns(hb, system).reshape(shape)
     x0 = jnp.asarray(start, float)
     full = (hb.ncoeff, system.ndof)
     if x0.shape == shape:
@@ -690,16 +701,34 @@ def timed_continuation(system: AbstractSystem, omega_min: float, omega_max: floa
     The compiled loop and the bifurcation locator are lowered and compiled ahead of time,
     then run once: nothing is solved twice. With the persistent cache
     ([`hypoidjax.enable_compilation_cache`][]) `compile_s` is the time to read the entries back.
+    The locator is compiled (or read back) in a thread while the loop runs; `compile_s` counts
+    it in full, so `compile_s + solve_s` can exceed the wall time by up to `overlap_s`.
 
     **Arguments:** as [`hypoidjax.continuation`][].
 
-    **Returns:** ``(branch, {"compile_s": ..., "solve_s": ..., "locate_s": ...})``; `solve_s`
-    includes `locate_s` (locating the bifurcations after the loop).
+    **Returns:** ``(branch, {"compile_s": ..., "solve_s": ..., "locate_s": ..., "overlap_s": ...})``;
+    `solve_s` includes `locate_s` (locating the bifurcations after the loop); `overlap_s` is the
+    wall time during which the loop ran beside the locator's compile.
     """
     bound = inspect.signature(continuation).bind(system, omega_min, omega_max, **kwargs)
     bound.apply_defaults()
     times: dict = {}
     return _run(dict(bound.arguments), times), times
+
+
+def _timed_locator(system, args, opts: _Options, omega_tol: float):
+    """The compiled bifurcation locator for this branch and the seconds it took to get it.
+
+    `timed_continuation` calls it in a thread while the compiled loop runs: reading an
+    executable back from the persistent cache is a deserialisation in XLA (0.25-0.65 s on this
+    CPU for these programs) that releases the GIL, as does the loop.
+    """
+    t0 = time.perf_counter()
+    hb = args[1]
+    u = jax.device_put(np.zeros(args[5].size + 1))
+    lopts = _locate_opts(hb, opts, omega_tol)
+    fn, _ = compiled_program(_locate_point, (system, hb, u, u, jax.device_put(np.asarray(0)), lopts), "locate")
+    return fn, time.perf_counter() - t0
 
 
 def _run(p: dict, times: dict | None) -> Branch:
@@ -713,19 +742,18 @@ def _run(p: dict, times: dict | None) -> Branch:
     else:
         t0 = time.perf_counter()
         loop, _ = compiled_program(_continue, (*args, opts), "continue")
-        if finish["locate"]:
-            hb = args[1]
-            u = jnp.zeros(args[5].size + 1)
-            lopts = _locate_opts(hb, opts, finish["omega_tol"])
-            locate_fn, _ = compiled_program(_locate_point, (system, hb, u, u, jnp.asarray(0), lopts), "locate")
         t1 = time.perf_counter()
-        branch = jax.block_until_ready(loop(*args, opts))
-        t2 = time.perf_counter()
+        with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="hypoidjax-locator") as pool:
+            pending = pool.submit(_timed_locator, system, args, opts, finish["omega_tol"]) if finish["locate"] else None
+            branch = jax.block_until_ready(loop(*args, opts))
+            t2 = time.perf_counter()
+            locate_fn, locator_s = pending.result() if pending is not None else (None, 0.0)
+        t2b = time.perf_counter()
     if finish["locate"]:
         branch = _locate_all(system, branch, opts, finish["omega_tol"], finish["fold_merge"], locate_fn)
     if times is not None:
         t3 = time.perf_counter()
-        times.update(compile_s=t1 - t0, solve_s=t3 - t1, locate_s=t3 - t2)
+        times.update(compile_s=t1 - t0 + locator_s, solve_s=t3 - t1 - (t2b - t2), locate_s=t3 - t2b, overlap_s=t2b - t1)
     if finish["throw"]:
         branch = branch.result.error_if(branch, branch.result != RESULTS.successful)
     return branch
