@@ -12,7 +12,9 @@ writes seen so far (from ``jax.monitoring`` events).
 With the cache on, the continuation loop and the bifurcation locator are also stored as traced
 programs (`jax.export` artefacts, in ``programs/`` of the cache directory), so that a later
 process of the same package version skips the Python trace and lowering as well
-(`compiled_program`).
+(`compiled_program`), and the presets' build-time constants (shaft condensations, bearing
+operating points, spectra: seconds of small eager computations) are stored as values
+(`stored_value`, in ``values/``).
 """
 
 import os
@@ -28,7 +30,15 @@ _EVENTS = {
     "/jax/compilation_cache/cache_hits": "hits",
     "/jax/compilation_cache/cache_misses": "writes",
 }
-_COUNTS = {"requests": 0, "hits": 0, "writes": 0, "programs_read": 0, "programs_written": 0}
+_COUNTS = {
+    "requests": 0,
+    "hits": 0,
+    "writes": 0,
+    "programs_read": 0,
+    "programs_written": 0,
+    "values_read": 0,
+    "values_written": 0,
+}
 _STATE: dict = {"enabled": False, "path": None, "listening": False}
 
 #: Computations compiling faster than this are not stored (eager primitives, tiny helpers).
@@ -275,3 +285,81 @@ def compiled_program(fn, args: tuple, name: str):
     if stored is not None:
         _COUNTS["programs_read" if stored == "hit" else "programs_written"] += 1
     return call, stored
+
+
+_VALUES: dict = {}
+
+
+def _value_key(name: str, args, kwargs) -> str | None:
+    """Key of concrete `args`/`kwargs` for value `name` (array contents included), or None."""
+    import hashlib
+
+    import equinox as eqx
+    import numpy as np
+
+    dyn, static = eqx.partition((args, kwargs), eqx.is_array)
+    leaves = jax.tree_util.tree_leaves(dyn)
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        return None
+    h = hashlib.sha256(_source_hash().encode())
+    try:
+        h.update(_KeyPickler().dumps((name, static)))
+    except Exception:  # foreign code, a lambda, a closure: not stored
+        return None
+    for x in leaves:
+        a = np.asarray(x)
+        h.update(f"{a.shape}{a.dtype}".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:40]
+
+
+def stored_value(fn, args: tuple = (), name: str | None = None, kwargs: dict | None = None):
+    """``fn(*args, **kwargs)``, read back when this or an earlier process computed it.
+
+    For build-time constants of concrete inputs (a preset system): with the cache on, the
+    result is pickled under a key of the package source, the library versions, the static
+    arguments and the contents of the array arguments, and a later call with the same key
+    unpickles it instead of running `fn`. Called under a trace, with the cache off, or with
+    arguments holding code from outside the package, it simply calls `fn`. A result that
+    cannot be pickled is returned unstored.
+    """
+    import pickle
+
+    kwargs = kwargs or {}
+    name = name or f"{fn.__module__}.{fn.__qualname__}"
+    key = _value_key(name, args, kwargs) if _STATE["enabled"] else None
+    if key is None:
+        return fn(*args, **kwargs)
+    if key in _VALUES:
+        return _VALUES[key]
+    path = pathlib.Path(_STATE["path"]) / "values" / f"{name.rsplit('.', 1)[-1]}-{key}.pkl"
+    try:
+        value = pickle.loads(path.read_bytes())
+        _COUNTS["values_read"] += 1
+    except Exception:  # absent, truncated, from another version: compute it
+        value = fn(*args, **kwargs)
+        try:
+            blob = pickle.dumps(value, protocol=4)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".tmp{os.getpid()}")
+            tmp.write_bytes(blob)
+            os.replace(tmp, path)
+            _COUNTS["values_written"] += 1
+            # What later processes will read (pickling drops e.g. weak types, which are part of
+            # a stored program's key): the same value from the first run on.
+            value = pickle.loads(blob)
+        except Exception:  # unpicklable or unwritable: return it unstored
+            pass
+    _VALUES[key] = value
+    return value
+
+
+def stored(fn):
+    """Decorator: calls of `fn` go through [`stored_value`][hypoidjax._cache.stored_value]."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        return stored_value(fn, args, None, kwargs)
+
+    return wrapper

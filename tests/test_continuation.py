@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -131,6 +132,7 @@ else:
     b, _ = hj.timed_continuation(system, 0.5, 2.0, harmonics=1, samples=16, max_points=200)
 s = hj.cache_status()
 print(json.dumps({"read": s["programs_read"], "written": s["programs_written"],
+                  "values": [s["values_read"], s["values_written"]],
                   "rms": np.asarray(b.rms)[: len(b)].tolist(), "folds": [float(p.omega) for p in b.bifurcations()]}))
 """
 
@@ -144,12 +146,13 @@ def _program(env, which):
 
 
 def test_stored_programs_skip_the_trace_and_give_the_same_branch(tmp_path):
-    """A second process reads the traced loop and locator back; a user's class is never stored."""
+    """A second process reads the traced start guess, loop and locator back; a user's class is
+    never stored."""
     env = {"HYPOIDJAX_CACHE_DIR": str(tmp_path), "HYPOIDJAX_NO_CACHE": ""}
     first = _program(env, "package")
-    assert (first["read"], first["written"]) == (0, 2)
+    assert (first["read"], first["written"]) == (0, 3)
     second = _program(env, "package")
-    assert (second["read"], second["written"]) == (2, 0)
+    assert (second["read"], second["written"]) == (3, 0)
     assert second["rms"] == first["rms"] and second["folds"] == first["folds"] and len(first["folds"]) == 2
     mine = _program(env, "user")
     assert (mine["read"], mine["written"]) == (0, 0)
@@ -163,7 +166,38 @@ def test_stored_programs_of_an_assembly(tmp_path):
     crashed every cached rotor continuation before)."""
     env = {"HYPOIDJAX_CACHE_DIR": str(tmp_path), "HYPOIDJAX_NO_CACHE": ""}
     first = _program(env, "rotor")
-    assert (first["read"], first["written"]) == (0, 2)
+    assert (first["read"], first["written"]) == (0, 3)
+    assert first["values"] == [0, 1]  # the preset rotor (shaft condensations, bearing operating points)
     second = _program(env, "rotor")
-    assert (second["read"], second["written"]) == (2, 0)
+    assert (second["read"], second["written"]) == (3, 0)
+    assert second["values"] == [1, 0]
     assert second["rms"] == first["rms"]
+
+
+def test_stored_value_reads_back_the_same_value_and_skips_what_it_cannot_key(tmp_path, monkeypatch):
+    """`stored_value`: computed once, unpickled afterwards (equal leaves, equal tree); a traced
+    argument, a lambda argument or the cache switched off bypass the store."""
+    from hypoidjax import _cache
+
+    monkeypatch.setitem(_cache._STATE, "enabled", True)
+    monkeypatch.setitem(_cache._STATE, "path", str(tmp_path))
+    monkeypatch.setattr(_cache, "_VALUES", {})
+    calls = []
+
+    def build(k, scale=1.0, **_):
+        calls.append(k)
+        return hj.FourierSeries(jnp.asarray([1.0, 0.1 * k, 0.0]) * scale)
+
+    a = _cache.stored_value(build, (3,), "build", {"scale": 2.0})
+    monkeypatch.setattr(_cache, "_VALUES", {})  # a new process: only the file remains
+    b = _cache.stored_value(build, (3,), "build", {"scale": 2.0})
+    c = _cache.stored_value(build, (4,), "build", {"scale": 2.0})
+    assert calls == [3, 4] and len(list((tmp_path / "values").iterdir())) == 2
+    assert jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b)
+    assert np.array_equal(np.asarray(a.coeffs), np.asarray(b.coeffs))
+    assert not np.array_equal(np.asarray(b.coeffs), np.asarray(c.coeffs))
+    jax.jit(lambda s: _cache.stored_value(build, (3,), "build", {"scale": s}).coeffs)(2.0)
+    _cache.stored_value(build, (3,), "build", {"scale": 2.0, "tag": lambda: 0})  # a lambda: not keyed
+    monkeypatch.setitem(_cache._STATE, "enabled", False)
+    _cache.stored_value(build, (3,), "build", {"scale": 2.0})
+    assert len(calls) == 5

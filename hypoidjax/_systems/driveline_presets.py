@@ -49,6 +49,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._cache import stored
 from .._components.housing import (
     MEASURED_POINTS,
     HousingSubstructure,
@@ -136,6 +137,7 @@ def _supports(radial_to_axial: float, length_factor: float, elements_per_span: i
     return tuple(out)
 
 
+@stored
 def table_6_1_rotor(**overrides) -> GearedRotor:
     """The 14-DOF [`hypoidjax.GearedRotor`][] of Table 6.1 / 7.2 (module docstring).
 
@@ -343,6 +345,7 @@ def _craig_bampton(n_modes: int, zeta: float, elements_per_section: int):
     return shaft.craig_bampton(n_modes, zeta=zeta, far_end="pinned")
 
 
+@stored
 def ch6_rotor_with_housing(kind: str = "full", n_modes: int = 10, **rotor) -> Assembly:
     """Table 6.1 rotor with the Table 6.2 housing (``"full"``, ``"partial"``) or the identified one."""
     asm = table_6_1_rotor(**rotor)
@@ -359,6 +362,7 @@ def ch6_rotor_with_housing(kind: str = "full", n_modes: int = 10, **rotor) -> As
     return attach_housing(asm, housing, seats)
 
 
+@stored
 def ch6_external(point: str = "point1", ratio=6 / 5, n_modes: int = 10, frequency_hz=None, **rotor) -> Assembly:
     """Identified housing (`n_modes`) with 2000 N at `point` ("point1"/"point2").
 
@@ -372,6 +376,7 @@ def ch6_external(point: str = "point1", ratio=6 / 5, n_modes: int = 10, frequenc
     return attach_excitation(asm, EXTERNAL_POINTS[point], EXTERNAL_AMPLITUDE, ratio)
 
 
+@stored
 def ch7_rotor_with_propshaft(lever=JOINT_LEVER, **parts) -> Assembly:
     """Table 7.2 rotor (= Table 6.1) with the Table 7.1 propeller shaft and universal joint."""
     shaft, joint = table_7_1_shaft_parts(lever=lever, **parts)

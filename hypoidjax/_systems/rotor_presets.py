@@ -34,6 +34,7 @@ import functools
 import jax.numpy as jnp
 import numpy as np
 
+from .._cache import stored
 from .._components.bodies import RigidBody
 from .._components.mesh import MeshFlank, MeshModel
 from .._components.mesh_synthesis import spiral_bevel_mesh
@@ -179,6 +180,7 @@ def _shaft(body: str, radial_to_axial: float, length_factor: float, elements_per
     )
 
 
+@stored
 def table_5_1_rotor(**overrides) -> GearedRotor:
     """The chapter 5 rotor of Table 5.1 with the assumed values of `DEFAULTS` overridden.
 
