@@ -122,6 +122,10 @@ class AbstractSystem(eqx.Module):
         """
         return None
 
+    def has_structure(self) -> bool:
+        """Whether `structure` returns one (override where that is cheaper than building it)."""
+        return self.structure() is not None
+
     def external_force(self, t, omega) -> DOFVector:
         """State-independent excitation ``f_e(t; Ω)`` (only for systems with a `structure`)."""
         raise NotImplementedError(f"{type(self).__name__} has no linear structure")

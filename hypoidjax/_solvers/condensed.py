@@ -274,7 +274,10 @@ class CondensedHarmonicBalance(eqx.Module):
 
     def unknown_shape(self, system: AbstractSystem) -> tuple[int, int]:
         """``(2R+1, m)``: the condensed coordinates' harmonics."""
-        return (self.ncoeff, self._structure(system).basis.shape[1])
+        # Shapes only: an abstract evaluation traces the structure but computes nothing (built
+        # eagerly, the rotor's structure is 1.4 s of small compiles in a new process).
+        basis = eqx.filter_eval_shape(lambda s: self._structure(s).basis, system)
+        return (self.ncoeff, basis.shape[1])
 
     def full_coeffs(self, system: AbstractSystem, x, omega):
         """Every DOF's coefficients ``(2R+1, ndof)``: ``Q = H (B G(Z) + F_e)``."""

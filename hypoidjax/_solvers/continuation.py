@@ -575,7 +575,7 @@ def _discretisation(system, hb, formulation, harmonics, samples, subharmonic):
     if hb is not None:
         return hb
     if formulation == "auto":
-        formulation = "condensed" if system.structure() is not None else "full"
+        formulation = "condensed" if system.has_structure() else "full"
     if formulation == "condensed":
         try:
             from .condensed import CondensedHarmonicBalance
@@ -590,11 +590,11 @@ def _discretisation(system, hb, formulation, harmonics, samples, subharmonic):
 
 @eqx.filter_jit
 def _initial_unknowns(hb, system):
-    """`hb.initial_coeffs(system)` as one compiled call.
+    """`hb.initial_coeffs(system)` as one compiled call (through the program store).
 
     Evaluated eagerly, its dozen small operations each compile on their own in a new process
     (0.5 s of a repeated `hypoidjax frf ch3-baseline` run, measured with py-spy); one program is
-    one compile.
+    one compile, and a stored one is not even traced (the rotor's static equilibrium: 0.85 s).
     """
     return jnp.asarray(hb.initial_coeffs(system), float)
 
@@ -603,7 +603,8 @@ def _start_unknowns(system, hb, start, omega):
     """The start unknowns from `start` (all DOFs' coefficients or the unknowns themselves)."""
     shape = tuple(hb.unknown_shape(system))
     if start is None:
-        return _initial_unknowns(hb, system).reshape(shape)
+        call, _ = compiled_program(_initial_unknowns, (hb, system), "start")
+        return call(hb, system).reshape(shape)
     x0 = jnp.asarray(start, float)
     full = (hb.ncoeff, system.ndof)
     if x0.shape == shape:

@@ -363,14 +363,18 @@ class Assembly(AbstractSystem):
         parts = [self._local_force(c, m, ts, qs, vs, ws) for c, m in zip(self.components, self.dof_maps)]
         return self.scaling.force_factor * self.scaling.coordinate * self._scatter(parts)
 
+    def has_structure(self) -> bool:
+        """Whether every nonlinear component is reduced (then `structure` is not ``None``)."""
+        return self.frozen_structure is not None or not any(
+            isinstance(c, AbstractNonlinearComponent) and not isinstance(c, AbstractReducedComponent)
+            for c in self.components
+        )
+
     def structure(self) -> LinearStructure | None:
         """``(M, C, K, B, rigid modes)`` in internal units, or ``None`` if a nonlinear component is not reduced."""
         if self.frozen_structure is not None:
             return self.frozen_structure
-        if any(
-            isinstance(c, AbstractNonlinearComponent) and not isinstance(c, AbstractReducedComponent)
-            for c in self.components
-        ):
+        if not self.has_structure():
             return None
         return LinearStructure(
             self.mass_matrix(),
