@@ -87,11 +87,14 @@ class AbstractSystem(eqx.Module):
         """A state near the operating point (e.g. the static deflection): start guesses."""
         return jnp.zeros(self.ndof)
 
-    def switch_functions(self, q):
-        """Scalar functions of q whose zeros are where the force kinks or jumps (default none).
+    def switch_functions(self, t, q, omega):
+        """Scalar functions ``g(t, q; Ω)`` whose zeros are where the force kinks or jumps (default none).
 
-        Floquet splits its steps at their crossings and applies saltation matrices there.
+        Floquet splits its steps at their crossings and applies saltation matrices there; the
+        switching NI ends its steps on them. They must vanish exactly where the force changes
+        branch: a contact that depends on the time (a transmission error) needs `t`.
         """
+        del t, q, omega
         return jnp.zeros((0,))
 
     def rigid_modes(self) -> Float[Array, "ndof k"]:

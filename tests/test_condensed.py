@@ -83,8 +83,8 @@ class GroundedChain(AbstractSystem):
         kk = self.structure().K
         return jnp.linalg.solve(kk, self.f0)
 
-    def switch_functions(self, q):
-        d = self.h0 @ q
+    def switch_functions(self, t, q, omega):
+        d = self._h(t, omega) @ q  # the deflection `force` applies the backlash to
         return jnp.stack([d - self.b, d + self.b])
 
 
@@ -181,8 +181,8 @@ class FreeDriveline(AbstractSystem):
         a = jnp.block([[s.K, phi], [phi.T, jnp.zeros((1, 1))]])
         return jnp.linalg.solve(a, jnp.concatenate([self.external_force(0.0, 1.0), jnp.zeros(1)]))[:5]
 
-    def switch_functions(self, q):
-        d = self._h() @ q
+    def switch_functions(self, t, q, omega):
+        d = self._h() @ q - self.te * jnp.sin(omega * t)  # the dead zone's argument in `_mesh`
         return jnp.stack([d - self.b, d + self.b])
 
 
@@ -220,8 +220,8 @@ class Reduced(AbstractSystem):
     def force(self, t, p, pv, omega):
         return self.t_map.T @ self.base.force(t, self.t_map @ p, self.t_map @ pv, omega)
 
-    def switch_functions(self, p):
-        return self.base.switch_functions(self.t_map @ p)
+    def switch_functions(self, t, p, omega):
+        return self.base.switch_functions(t, self.t_map @ p, omega)
 
 
 def m_orthogonal_complement(system):
@@ -263,8 +263,8 @@ class Spectral(AbstractSystem):
     def reference_state(self):
         return self.base.reference_state()
 
-    def switch_functions(self, q):
-        return self.base.switch_functions(q)
+    def switch_functions(self, t, q, omega):
+        return self.base.switch_functions(t, q, omega)
 
 
 R = 6

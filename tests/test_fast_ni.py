@@ -49,7 +49,8 @@ class ClearanceChain(hj.AbstractSystem):
             ]
         )
 
-    def switch_functions(self, q):
+    def switch_functions(self, t, q, omega):
+        del t, omega
         d = q[1] - q[0]
         return jnp.stack([d - self.b, d + self.b])
 

@@ -355,3 +355,27 @@ def test_time_invariant_and_config(heavy_tv):
         hj.rotor_from_config({"preset": "ch5-light-ti", "nope": 1.0})
     with pytest.raises(ValueError, match="model.preset"):
         hj.rotor_from_config({"preset": "ch5-medium-ti"})
+
+
+@pytest.mark.parametrize("name", ["light", "heavy_tv"])
+def test_switch_functions_vanish_where_the_mesh_force_kinks(name, request):
+    """The contact switches follow the transmission error e0(Ω t): along a line in q the force
+    kinks exactly where a switch function vanishes (before, they used the mean e0 and missed
+    the kink by up to te_amplitude, so Floquet split its steps at the wrong times)."""
+    rotor = request.getfixturevalue(name)
+    force = jax.jit(lambda t, q, w: rotor.force(t, q, jnp.zeros(14), w))
+    gfun = jax.jit(lambda t, q, w: rotor.switch_functions(t, q, w))
+    d = jnp.zeros(14).at[rotor.dof("theta_pz")].set(1.0)  # moves δ on both flanks
+    for j, base in ((0, 1.0), (1, -1.0)):  # drive contact x_d = b, coast contact x_c = -b
+        for t, w in ((0.3, 0.7), (1.9, 1.3)):
+            q0 = jnp.zeros(14).at[rotor.dof("theta_pz")].set(base)
+            g0, g1 = gfun(t, q0, w)[j], gfun(t, q0 + d, w)[j]
+            s = float(-g0 / (g1 - g0))  # g is affine along the line at fixed t
+            f = lambda x: np.asarray(force(t, q0 + x * d, w))
+            eps = 1e-4
+            kink = np.linalg.norm(f(s + eps) - 2 * f(s) + f(s - eps))
+            # the same second difference a little away from the zero: the force is affine there
+            away = np.linalg.norm(f(s + 5 * eps) - 2 * f(s + 4 * eps) + f(s + 3 * eps))
+            slope = np.linalg.norm(f(s + 2 * eps) - f(s + eps)) / eps
+            assert kink > 0.1 * slope * eps, (j, t, kink, slope * eps)
+            assert away < 1e-6 * slope * eps, (j, t, away, slope * eps)

@@ -105,11 +105,22 @@ class MeshComponent(AbstractReducedComponent):
         h0 = self.h_mean("drive")
         return -jnp.where(use_drive, hd, hc) * fm + kref * h0 * (h0 @ z)
 
-    def switch_functions(self, q):
-        """Contact changes ``δ_d - ē0 = ±b`` and the side switch (with the mean unloaded TE ē0)."""
-        x = self.h_mean("drive") @ q - self.mesh.drive.te[0]
+    def switch_functions(self, t, q, omega):
+        """Where `mesh_force` changes branch: the drive flank's contact ``x_d = b``, the coast
+        flank's ``x_c = -b`` and the flank switch ``x_d = s b``, with ``x = h(φ)·q - e0(φ)``
+        each flank's deflection less its unloaded transmission error at the mesh phase
+        ``φ = Ω t`` (the same expressions as the force)."""
+        phase = omega * t
+        if self.constant_geometry:
+            hd, hc = self.h_mean("drive"), self.h_mean("coast")
+        else:
+            hpd, hgd = self.mesh.drive.h_vectors(phase)
+            hpc, hgc = self.mesh.coast.h_vectors(phase)
+            hd, hc = jnp.concatenate([hpd, hgd]), jnp.concatenate([hpc, hgc])
+        xd = hd @ q - series_value(self.mesh.drive.te, phase)
+        xc = hc @ q - series_value(self.mesh.coast.te, phase)
         b = self.mesh.backlash
-        return jnp.stack([x - b, x + b, x - self.mesh.side_switch * b])
+        return jnp.stack([xd - b, xc + b, xd - self.mesh.side_switch * b])
 
     def observables(self, t, q, v, omega):
         fm, _, dte, x, _, _ = self.mesh_force(t, q, v, omega)

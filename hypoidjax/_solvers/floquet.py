@@ -13,7 +13,7 @@ sampling then converges at second order in the number of steps (checked in the t
 
 !!! note
     The text samples the variational equation on a uniform grid and drops the jumps of the
-    vector field at the side switches. Here a system may declare `switch_functions(q)`
+    vector field at the side switches. Here a system may declare `switch_functions(t, q, omega)`
     (zero where the vector field kinks or jumps); the monodromy then splits each step at the
     crossing and applies the saltation matrix, which makes it exact to the Magnus order for
     piecewise-smooth systems (checked against finite differences of the exact flow map in
@@ -227,7 +227,7 @@ def _structured_monodromy(vm, hb, coeffs, omega, n_steps):
     period = hb.period(omega)
     h = period / n_steps
     t0 = jnp.arange(n_steps) * h
-    nswitch = vm.switch_functions(jnp.zeros(vm.ndof)).shape[0]
+    nswitch = _n_switches(vm)
     if nswitch == 0:
         return _accumulate(spec, _collocation_factors(vm, spec, hb, coeffs, omega, t0, jnp.full(n_steps, h)))
 
@@ -300,6 +300,12 @@ def _compose_step(f1, f2, a, b):
     return d2 * d1, left, right
 
 
+def _n_switches(system) -> int:
+    """How many switch functions `system` declares (a static shape)."""
+    zero = jnp.zeros(())
+    return jax.eval_shape(system.switch_functions, zero, jnp.zeros(system.ndof), zero).shape[0]
+
+
 def _switch_fractions(vm, hb, coeffs, omega, t0, h):
     """First switch crossing in each step ``[t0, t0 + h]``: fraction θ, which switch, whether any.
 
@@ -307,10 +313,11 @@ def _switch_fractions(vm, hb, coeffs, omega, t0, h):
     solution; steps without a crossing get θ = 1/2 (split in the middle, no saltation).
     Also returns the switch values at the step starts ``(k, s)``.
     """
-    gfun = vm.switch_functions
+    gfun = lambda t, q: vm.switch_functions(t, q, omega)
     n_steps = t0.shape[0]
-    q_nodes, _ = _state(hb, coeffs, omega, jnp.arange(n_steps + 1) * h)
-    gv = jax.vmap(gfun)(q_nodes)  # (n+1, nswitch)
+    t_nodes = jnp.arange(n_steps + 1) * h
+    q_nodes, _ = _state(hb, coeffs, omega, t_nodes)
+    gv = jax.vmap(gfun)(t_nodes, q_nodes)  # (n+1, nswitch)
     g0, g1 = gv[:-1], gv[1:]
     crosses = jnp.sign(g0) != jnp.sign(g1)
     frac = jnp.where(crosses, g0 / jnp.where(crosses, g0 - g1, 1.0), 2.0)
@@ -319,12 +326,14 @@ def _switch_fractions(vm, hb, coeffs, omega, t0, h):
     has = theta <= 1.0
     theta = jnp.where(has, theta, 0.5)
 
+    def along(tc):  # the switch functions on the harmonic solution, as functions of time
+        return jax.vmap(gfun)(tc, _state(hb, coeffs, omega, tc)[0])
+
     def refine(theta, _):
         tc = t0 + theta * h
-        q, v = _state(hb, coeffs, omega, tc)
-        gk = jnp.take_along_axis(jax.vmap(gfun)(q), k[:, None], axis=1)[:, 0]
-        grad = jnp.take_along_axis(jax.vmap(jax.jacfwd(gfun))(q), k[:, None, None], axis=1)[:, 0]
-        dg = jnp.sum(grad * v, axis=-1) * h
+        g, dgdt = jax.jvp(along, (tc,), (jnp.ones_like(tc),))
+        gk = jnp.take_along_axis(g, k[:, None], axis=1)[:, 0]
+        dg = jnp.take_along_axis(dgdt, k[:, None], axis=1)[:, 0] * h
         step = jnp.where(has & (jnp.abs(dg) > 0), gk / jnp.where(jnp.abs(dg) > 0, dg, 1.0), 0.0)
         return jnp.clip(theta - step, 0.0, 1.0), None
 
@@ -333,13 +342,15 @@ def _switch_fractions(vm, hb, coeffs, omega, t0, h):
 
 
 def _saltation_rank_one(vm, hb, coeffs, omega, tc, k, has, g0):
-    """Saltation matrices ``S = I + a bᵀ`` at the crossings `tc`: ``a = (f⁺ - f⁻)/(∇g · f⁻)``, ``b = ∇g``.
+    """Saltation matrices ``S = I + a bᵀ`` at the crossings `tc`: ``a = (f⁺ - f⁻)/(∇g · f⁻ + ∂g/∂t)``,
+    ``b = ∇g`` (gradient in the state).
 
     Both zero where a step has no crossing (``S = I``); at kinks ``f⁺ = f⁻`` and ``S = I``.
     """
-    gfun = vm.switch_functions
+    gfun = lambda t, q: vm.switch_functions(t, q, omega)
     q, v = _state(hb, coeffs, omega, tc)
-    grad = jnp.take_along_axis(jax.vmap(jax.jacfwd(gfun))(q), k[:, None, None], axis=1)[:, 0]
+    grad = jnp.take_along_axis(jax.vmap(jax.jacfwd(gfun, argnums=1))(tc, q), k[:, None, None], axis=1)[:, 0]
+    g_t = jnp.take_along_axis(jax.vmap(jax.jacfwd(gfun, argnums=0))(tc, q), k[:, None], axis=1)[:, 0]
     side = jnp.sign(jnp.take_along_axis(g0, k[:, None], axis=1)[:, 0])
     nrm = grad / jnp.maximum(jnp.linalg.norm(grad, axis=-1, keepdims=True), 1e-300)
     eps = 1e-7
@@ -349,7 +360,7 @@ def _saltation_rank_one(vm, hb, coeffs, omega, tc, k, has, g0):
     f_before = vf(tc, y + side[:, None] * dy, omega)
     f_after = vf(tc, y - side[:, None] * dy, omega)
     dgdy = jnp.concatenate([grad, jnp.zeros_like(grad)], axis=-1)
-    denom = jnp.sum(grad * v, axis=-1)
+    denom = jnp.sum(grad * v, axis=-1) + g_t
     denom = jnp.where(jnp.abs(denom) < 1e-12, jnp.where(denom < 0, -1e-12, 1e-12), denom)
     a = jnp.where(has[:, None], (f_after - f_before) / denom[:, None], 0.0)
     return a, jnp.where(has[:, None], dgdy, 0.0)
@@ -360,7 +371,7 @@ def _dense_monodromy(vm, hb, coeffs, omega, n_steps):
     period = hb.period(omega)
     h = period / n_steps
     t0 = jnp.arange(n_steps) * h
-    if vm.switch_functions(jnp.zeros(vm.ndof)).shape[0] == 0:
+    if _n_switches(vm) == 0:
         props = expm_batch(_magnus4(vm, t0, jnp.full(n_steps, h), coeffs, hb, omega))
         return _ordered_product(props)
     theta, k, has, g0 = _switch_fractions(vm, hb, coeffs, omega, t0, h)

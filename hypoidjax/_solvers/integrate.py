@@ -308,13 +308,14 @@ def _switch_record(system, omega, y0, n_transient, options):
     k_rec = (jnp.round(n_transient) * spp * per_sample).astype(int)
     k_end = k_rec + n_samples * per_sample
     field = lambda t, y: system.vector_field(t, y, omega)
-    n_switch = jax.eval_shape(lambda q: jnp.atleast_1d(system.switch_functions(q)), y0[:n]).shape[0]
+    gfun = lambda t, q: jnp.atleast_1d(system.switch_functions(t, q, omega))
+    n_switch = jax.eval_shape(gfun, jnp.zeros(()), y0[:n]).shape[0]
 
-    def switches(y):
+    def switches(t, y):
+        """The switch functions at ``(t, y)`` and their rate along the flow."""
         if not n_switch:  # no switch surfaces: a constant function that never changes sign
             return jnp.ones(1), jnp.zeros(1)
-        g, dg = jax.jvp(lambda q: jnp.atleast_1d(system.switch_functions(q)), (y[:n],), (y[n:],))
-        return g, dg
+        return jax.jvp(gfun, (t, y[:n]), (jnp.ones_like(t), y[n:]))
 
     def iterate(state):
         k, t, y, mode, s, j, target, tries, n_iter, result = state
@@ -322,9 +323,9 @@ def _switch_record(system, omega, y0, n_transient, options):
         hh = t_next - t
         s_eval = jnp.where(mode == 0, hh, s)
         k1 = field(t, y)
-        g0, d0 = switches(y)
+        g0, d0 = switches(t, y)
         ye = _rk8_step(field, t, y, k1, s_eval)
-        ge, de = switches(ye)
+        ge, de = switches(t + s_eval, ye)
 
         # Normal mode: does the step to the grid point cross a switch surface?
         crossed = (g0 >= 0) != (ge >= 0)

@@ -72,9 +72,13 @@ class AbstractComponent(eqx.Module):
         del t, omega
         return jnp.zeros(self.ndof_local)
 
-    def switch_functions(self, q) -> Float[Array, " s"]:
-        """Functions of the local state [m] whose zeros are kinks or jumps of the force (default none)."""
-        del q
+    def switch_functions(self, t, q, omega) -> Float[Array, " s"]:
+        """Functions of time [s], local state [m] and Ω [rad/s] that vanish where the force kinks or jumps.
+
+        Default none. They must use the same expressions as `force` (a transmission error
+        moves a contact with the mesh phase).
+        """
+        del t, q, omega
         return jnp.zeros((0,))
 
     def observables(self, t, q, v, omega) -> dict:
@@ -429,9 +433,9 @@ class Assembly(AbstractSystem):
         sign = jnp.sign(jnp.take_along_axis(r, jnp.argmax(jnp.abs(r), axis=0)[None], axis=0))
         return r * sign
 
-    def switch_functions(self, q):
-        qs = q * self.scaling.coordinate
-        parts = [c.switch_functions(qs[np.asarray(m)]) for c, m in zip(self.components, self.dof_maps)]
+    def switch_functions(self, t, q, omega):
+        ts, qs, _, ws = self.to_si(t, q, q, omega)
+        parts = [c.switch_functions(ts, qs[np.asarray(m)], ws) for c, m in zip(self.components, self.dof_maps)]
         return jnp.concatenate(parts) / self.scaling.length
 
     def observables(self, t, q, v, omega) -> dict:

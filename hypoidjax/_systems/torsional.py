@@ -149,8 +149,9 @@ class TorsionalGearPair(AbstractSystem):
         smooth = 0.5 * (1 + jnp.tanh((x - switch) / jnp.where(w > 0, w, 1.0)))
         return jnp.where(w > 0, smooth, sharp)
 
-    def switch_functions(self, q):
+    def switch_functions(self, t, q, omega):
         """Contact changes ``x̃ = ±1`` (kinks) and the side switches (jumps if asymmetric)."""
+        del t, omega  # the transmission error enters as a force, not in x̃
         x = q[0]
         return jnp.stack([x - 1.0, x + 1.0, x - self.side_switch, x - self.g_switch])
 

@@ -627,7 +627,9 @@ def sensitivity_rows(system: AbstractSystem, grads, value, response_name: str = 
 def _fold_test(system) -> str:
     """``"monodromy"`` for systems with switch functions (their sampled residual is piecewise
     affine near contact changes), else ``"jacobian"``."""
-    return "monodromy" if system.switch_functions(system.reference_state()).shape[0] else "jacobian"
+    zero = jnp.zeros(())
+    n_switch = jax.eval_shape(system.switch_functions, zero, jnp.zeros(system.ndof), zero).shape[0]
+    return "monodromy" if n_switch else "jacobian"
 
 
 def sensitivity_report(
