@@ -79,15 +79,18 @@ class MeshComponent(AbstractReducedComponent):
         k, c = series_value(fl.stiffness, phase), series_value(fl.damping, phase)
         return k * deadzone(z - e0, self.mesh.backlash) + c * (zdot - de0), z - e0
 
+    def _h_vectors(self, phase):
+        """Drive and coast flanks' ``h = [h_p; h_g]`` (12,) at mesh phase `phase` (means if constant)."""
+        if self.constant_geometry:
+            return self.h_mean("drive"), self.h_mean("coast")
+        hpd, hgd = self.mesh.drive.h_vectors(phase)
+        hpc, hgc = self.mesh.coast.h_vectors(phase)
+        return jnp.concatenate([hpd, hgd]), jnp.concatenate([hpc, hgc])
+
     def mesh_force(self, t, q, v, omega):
         """``(F_m, use_drive, δ_d, δ_d - e0_d)`` at local state `q`, `v` (SI)."""
         phase = omega * t
-        if self.constant_geometry:
-            hd, hc = self.h_mean("drive"), self.h_mean("coast")
-        else:
-            hpd, hgd = self.mesh.drive.h_vectors(phase)
-            hpc, hgc = self.mesh.coast.h_vectors(phase)
-            hd, hc = jnp.concatenate([hpd, hgd]), jnp.concatenate([hpc, hgc])
+        hd, hc = self._h_vectors(phase)
         fd, xd = self._flank_force("drive", hd @ q, hd @ v, phase, omega)
         fc, _ = self._flank_force("coast", hc @ q, hc @ v, phase, omega)
         use_drive = xd >= self.mesh.side_switch * self.mesh.backlash
@@ -111,12 +114,7 @@ class MeshComponent(AbstractReducedComponent):
         each flank's deflection less its unloaded transmission error at the mesh phase
         ``φ = Ω t`` (the same expressions as the force)."""
         phase = omega * t
-        if self.constant_geometry:
-            hd, hc = self.h_mean("drive"), self.h_mean("coast")
-        else:
-            hpd, hgd = self.mesh.drive.h_vectors(phase)
-            hpc, hgc = self.mesh.coast.h_vectors(phase)
-            hd, hc = jnp.concatenate([hpd, hgd]), jnp.concatenate([hpc, hgc])
+        hd, hc = self._h_vectors(phase)
         xd = hd @ q - series_value(self.mesh.drive.te, phase)
         xc = hc @ q - series_value(self.mesh.coast.te, phase)
         b = self.mesh.backlash
