@@ -236,6 +236,8 @@ def compiled_program(fn, args: tuple, name: str):
 
     import equinox as eqx
 
+    if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args)):
+        return fn, None  # under a transformation (a vmap over systems): the jitted function itself
     key = _program_key(name, args) if _STATE["enabled"] else None
     if key is None:
         return fn.lower(*args).compile(), None
