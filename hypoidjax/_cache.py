@@ -225,6 +225,14 @@ def _program_key(name: str, args) -> str | None:
     return hashlib.sha256(_source_hash().encode() + blob).hexdigest()[:40]
 
 
+def _write_blob(path: pathlib.Path, blob: bytes) -> None:
+    """Write a store entry atomically (its folder created; no partial file on failure)."""
+    from .io.writers import atomic_write
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, lambda f: f.write(blob), binary=True)
+
+
 def compiled_program(fn, args: tuple, name: str):
     """`fn` (an `eqx.filter_jit` function) compiled for `args`, through the program store when on.
 
@@ -267,11 +275,7 @@ def compiled_program(fn, args: tuple, name: str):
             return compiled, None
         template = box["template"]
         try:
-            blob = pickle.dumps((exported.serialize(), template), protocol=4)
-            folder.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".tmp{os.getpid()}")
-            tmp.write_bytes(blob)
-            os.replace(tmp, path)
+            _write_blob(path, pickle.dumps((exported.serialize(), template), protocol=4))
             stored = "written"
         except Exception:  # an unwritable cache or an unserialisable program: run it unstored
             stored = None
@@ -342,10 +346,7 @@ def stored_value(fn, args: tuple = (), name: str | None = None, kwargs: dict | N
         value = fn(*args, **kwargs)
         try:
             blob = pickle.dumps(value, protocol=4)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".tmp{os.getpid()}")
-            tmp.write_bytes(blob)
-            os.replace(tmp, path)
+            _write_blob(path, blob)
             _COUNTS["values_written"] += 1
             # What later processes will read (pickling drops e.g. weak types, which are part of
             # a stored program's key): the same value from the first run on.

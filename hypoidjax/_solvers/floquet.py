@@ -227,7 +227,7 @@ def _structured_monodromy(vm, hb, coeffs, omega, n_steps):
     period = hb.period(omega)
     h = period / n_steps
     t0 = jnp.arange(n_steps) * h
-    nswitch = _n_switches(vm)
+    nswitch = n_switches(vm)
     if nswitch == 0:
         return _accumulate(spec, _collocation_factors(vm, spec, hb, coeffs, omega, t0, jnp.full(n_steps, h)))
 
@@ -300,7 +300,7 @@ def _compose_step(f1, f2, a, b):
     return d2 * d1, left, right
 
 
-def _n_switches(system) -> int:
+def n_switches(system) -> int:
     """How many switch functions `system` declares (a static shape)."""
     zero = jnp.zeros(())
     return jax.eval_shape(system.switch_functions, zero, jnp.zeros(system.ndof), zero).shape[0]
@@ -371,7 +371,7 @@ def _dense_monodromy(vm, hb, coeffs, omega, n_steps):
     period = hb.period(omega)
     h = period / n_steps
     t0 = jnp.arange(n_steps) * h
-    if _n_switches(vm) == 0:
+    if n_switches(vm) == 0:
         props = expm_batch(_magnus4(vm, t0, jnp.full(n_steps, h), coeffs, hb, omega))
         return _ordered_product(props)
     theta, k, has, g0 = _switch_fractions(vm, hb, coeffs, omega, t0, h)

@@ -36,7 +36,7 @@ from jaxtyping import Array, Float, Int
 from .._fourier import basis, derivative_matrix
 from .._results import RESULTS
 from .._solvers.continuation import BIFURCATION_LABELS, continuation
-from .._solvers.floquet import default_floquet_steps, monodromy
+from .._solvers.floquet import default_floquet_steps, monodromy, n_switches
 from .._solvers.hbm import solve_hbm
 from .._system import AbstractSystem
 
@@ -627,9 +627,7 @@ def sensitivity_rows(system: AbstractSystem, grads, value, response_name: str = 
 def _fold_test(system) -> str:
     """``"monodromy"`` for systems with switch functions (their sampled residual is piecewise
     affine near contact changes), else ``"jacobian"``."""
-    zero = jnp.zeros(())
-    n_switch = jax.eval_shape(system.switch_functions, zero, jnp.zeros(system.ndof), zero).shape[0]
-    return "monodromy" if n_switch else "jacobian"
+    return "monodromy" if n_switches(system) else "jacobian"
 
 
 def sensitivity_report(
