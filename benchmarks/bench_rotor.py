@@ -13,7 +13,11 @@
   10 recorded mesh periods) at `--ni-points` frequencies of the branch, warm, scaled to the
   branch's number of points.
 
-    python benchmarks/bench_rotor.py [--harmonics 8] [--full-points 30] [--ni-points 3]
+- **(d) Floquet paths**: the exact piecewise-constant monodromy (this rotor's mesh has
+  constant coefficients) against the structured collocation, per point and in accuracy
+  against the dense Magnus product at 2048 steps.
+
+    python benchmarks/bench_rotor.py [--harmonics 8] [--full-points 30] [--ni-points 3] [--dense-points 40]
 """
 
 import argparse
@@ -47,6 +51,7 @@ def main():
     ap.add_argument("--ni-points", type=int, default=3)
     ap.add_argument("--ni-transient", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--dense-points", type=int, default=40)
     args = ap.parse_args()
     r = args.harmonics
     rotor = table_5_1_rotor(load="light", bearings="ti")
@@ -119,7 +124,41 @@ def main():
         f"{np.mean(per):.2f} s/point warm (first {ni_cold:.1f} s) -> {n} points {ni_sweep:.0f} s"
     )
     print(f"    NI sweep / condensed branch (warm): {ni_sweep / warm:.0f}x")
+    floquet_paths(rotor, cond, b, args.dense_points)
     print("targets: condensed <= 3x pair; >= 10x faster than full; >= 1000x faster than NI")
+
+
+def floquet_paths(rotor, hb, b, dense_points):
+    """(d) The monodromy of every branch point by the exact piecewise-constant path (the
+    default for this rotor), by the structured collocation it replaced, both at the default
+    64 steps, against the dense Magnus product at 2048 steps on `dense_points` of them."""
+    from hypoidjax._solvers import floquet as F
+
+    n = len(b)
+    u = jnp.concatenate([b.unknowns[:n].reshape(n, -1), b.omega[:n, None]], 1)
+    shape, fz = tuple(hb.unknown_shape(rotor)), rotor.frozen()
+    vm = fz.variational_model()
+
+    def run(method, steps, pts):
+        def one(p):
+            c = hb.full_coeffs(fz, p[:-1].reshape(shape), p[-1])
+            return jnp.abs(F.system_multipliers(fz, method(vm, hb, c, p[-1], steps))[0])
+
+        fn = jax.jit(lambda pts: jax.lax.map(one, pts))
+        jax.block_until_ready(fn(pts))
+        out, dt = timed(lambda: fn(pts))
+        return np.asarray(out), dt / pts.shape[0]
+
+    exact, t_exact = run(F._piecewise_constant_monodromy, 64, u)
+    coll, t_coll = run(F._structured_monodromy, 64, u)
+    sub = np.linspace(0, n - 1, dense_points).astype(int)
+    dense, _ = run(F._dense_monodromy, 2048, u[sub])
+    print(
+        f"(d) Floquet per point, 64 steps: exact piecewise-constant {1e6 * t_exact:.0f} us, structured "
+        f"collocation {1e6 * t_coll:.0f} us ({t_coll / t_exact:.1f}x); max | |mu|max - dense 2048 | on "
+        f"{dense_points} points: {np.max(np.abs(exact[sub] - dense)):.1e} vs {np.max(np.abs(coll[sub] - dense)):.1e}; "
+        f"exact vs collocation over all {n} points: max {np.max(np.abs(exact - coll)):.1e}"
+    )
 
 
 if __name__ == "__main__":

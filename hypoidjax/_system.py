@@ -97,6 +97,17 @@ class AbstractSystem(eqx.Module):
         del t, q, omega
         return jnp.zeros((0,))
 
+    def jacobian_piecewise_constant(self) -> bool:
+        """Whether ``∂F/∂q`` and ``∂F/∂q'`` are constant in time between the zeros of
+        `switch_functions` (static; default False).
+
+        True for a linear time-invariant system and for piecewise-linear forces with constant
+        coefficients (a backlash with a constant mesh stiffness; a transmission error only
+        forces the system and moves the switches). Floquet then propagates each interval
+        between two switch crossings with one exact matrix exponential.
+        """
+        return False
+
     def rigid_modes(self) -> Float[Array, "ndof k"]:
         """Free rigid-body motions ``(ndof, k)`` (default none, k = 0).
 
@@ -191,6 +202,9 @@ class LinearSystem(AbstractSystem):
 
     def mass_matrix(self):
         return self.M
+
+    def jacobian_piecewise_constant(self) -> bool:
+        return True
 
     def force(self, t, q, v, omega):
         return self.f_cos * jnp.cos(omega * t) + self.f_sin * jnp.sin(omega * t) + self.f_mean - self.C @ v - self.K @ q

@@ -314,3 +314,50 @@ def test_floquet_with_switch_splitting_matches_the_exact_flow_map(baseline_branc
         )
     )
     assert abs(got - ref) < 1e-2 * ref
+
+
+class _Grazing(hj.AbstractSystem):
+    """1 DOF, linear, with a switch ``q - c`` that the solution ``cos(w (t - t*))`` crosses twice
+    inside one Floquet grid step (``t* ± 0.3 h`` around the middle of step 0)."""
+
+    c: float
+
+    @property
+    def ndof(self):
+        return 1
+
+    def mass_matrix(self):
+        return jnp.eye(1)
+
+    def force(self, t, q, v, omega):
+        return -q - 0.1 * v
+
+    def switch_functions(self, t, q, omega):
+        return jnp.stack([q[0] - self.c])
+
+    def jacobian_piecewise_constant(self):
+        return True
+
+
+def test_a_switch_grazing_inside_one_grid_step_is_found_twice():
+    """The extremum node of `_all_switch_crossings`: a contact entered and left between two
+    grid nodes (the values at both ends agree in sign) still gives both crossings, to Newton
+    precision, and the monodromy of this linear system is then the exact ``exp(A T)``."""
+    import scipy.linalg
+
+    from hypoidjax._solvers.floquet import _all_switch_crossings
+
+    n, w = 16, 1.0
+    h = 2 * np.pi / w / n
+    t_star = 0.5 * h  # the solution's maximum, in the middle of step 0
+    sys = _Grazing(float(np.cos(0.3 * h * w)))
+    hb = hj.HarmonicBalance(1)
+    coeffs = jnp.asarray([[0.0], [np.cos(w * t_star)], [np.sin(w * t_star)]])
+    tc, k, valid, _, overflow = _all_switch_crossings(sys, hb, coeffs, w, jnp.arange(n) * h, h)
+    assert int(jnp.sum(valid)) == 2 and not bool(overflow)
+    np.testing.assert_allclose(np.asarray(tc[:2]), [t_star - 0.3 * h, t_star + 0.3 * h], rtol=0, atol=1e-12)
+    assert np.all(np.asarray(k[:2]) == 0)
+    # The field is smooth across this switch (a marker only): saltation is the identity.
+    a = np.array([[0.0, 1.0], [-1.0, -0.1]])
+    mono = hj.monodromy(sys, hb, coeffs, w, n)
+    np.testing.assert_allclose(np.asarray(mono), scipy.linalg.expm(a * 2 * np.pi / w), rtol=0, atol=1e-13)

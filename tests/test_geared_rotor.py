@@ -334,6 +334,29 @@ def test_floquet_against_flow_monodromy(light, impacting_solution):
     np.testing.assert_allclose(lead(mu_hbm), lead(mu_ni), atol=2e-3)
 
 
+@pytest.mark.slow
+def test_piecewise_constant_monodromy_is_exact(light, impacting_solution):
+    """The light rotor's mesh has constant stiffness, damping and geometry: its Jacobian only
+    changes at the contacts, and Floquet propagates each interval between them with one
+    exponential. Already at 32 grid steps that equals the dense Magnus product at 2048 (itself
+    converged to 1e-12); the heavy (time-varying) mesh and the roller-orbit bearings are not
+    piecewise constant and keep the stepping paths."""
+    from hypoidjax._solvers.floquet import _dense_monodromy, _piecewise_constant_monodromy
+
+    assert light.jacobian_piecewise_constant()
+    assert not hj.preset("ch5-heavy-ti").jacobian_piecewise_constant()
+    assert not hj.preset("ch5-light-tv").jacobian_piecewise_constant()
+    w, sol = impacting_solution
+    vm = light.frozen().variational_model()
+    mono = lambda f, n: eqx.filter_jit(lambda c, w: f(vm, HB, c, w, n))(sol.coeffs, w)
+    ref = mono(_dense_monodromy, 2048)
+    scale = float(jnp.max(jnp.abs(ref)))
+    for n in (32, 64):
+        np.testing.assert_allclose(mono(_piecewise_constant_monodromy, n), ref, rtol=0, atol=1e-10 * scale)
+    default = hj.floquet(light, HB, sol.coeffs, w).monodromy  # dispatches to the exact path
+    np.testing.assert_allclose(default, mono(_piecewise_constant_monodromy, 64), rtol=0, atol=1e-12 * scale)
+
+
 def test_harmonic_balance_refuses_time_varying_bearings(heavy_tv):
     # Roller passes are not locked to the mesh: HBM needs the averaged supports.
     assert not heavy_tv.excitation_periodic() and heavy_tv.time_invariant().excitation_periodic()

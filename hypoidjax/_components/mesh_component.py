@@ -30,6 +30,13 @@ def _constant_geometry(mesh: MeshModel) -> bool:
     )
 
 
+def _constant_coefficients(mesh: MeshModel) -> bool:
+    """Constant geometry, stiffness and damping on both flanks (one Fourier coefficient each)."""
+    flanks = (mesh.drive, mesh.coast)
+    coefficients = (getattr(fl, n).shape[-1] for fl in flanks for n in ("stiffness", "damping"))
+    return _constant_geometry(mesh) and all(c == 1 for c in coefficients)
+
+
 class MeshComponent(AbstractReducedComponent):
     """A [`hypoidjax.MeshModel`][] on 12 local coordinates ``[q_p, q_g]`` (eqs 5.15-5.19).
 
@@ -107,6 +114,11 @@ class MeshComponent(AbstractReducedComponent):
         fm, use_drive, _, _, hd, hc = self.mesh_force(t, z, zdot, omega)
         h0 = self.h_mean("drive")
         return -jnp.where(use_drive, hd, hc) * fm + kref * h0 * (h0 @ z)
+
+    def jacobian_piecewise_constant(self) -> bool:
+        """True for constant stiffness, damping and geometry (the transmission error may vary:
+        it forces the system and moves the switches but is not in the Jacobians)."""
+        return _constant_coefficients(self.mesh)
 
     def switch_functions(self, t, q, omega):
         """Where `mesh_force` changes branch: the drive flank's contact ``x_d = b``, the coast

@@ -18,6 +18,9 @@ sampling then converges at second order in the number of steps (checked in the t
     crossing and applies the saltation matrix, which makes it exact to the Magnus order for
     piecewise-smooth systems (checked against finite differences of the exact flow map in
     ``studies/ch3_switch_points.py`` and the tests).
+
+A system whose Jacobian is constant between its switches (`jacobian_piecewise_constant()`)
+skips the stepping: each interval between two crossings is one exact exponential.
 """
 
 import math
@@ -357,12 +360,17 @@ def _saltation_rank_one(vm, hb, coeffs, omega, tc, k, has, g0):
     y = jnp.concatenate([q, v], axis=-1)
     dy = jnp.concatenate([nrm, jnp.zeros_like(nrm)], axis=-1) * eps
     vf = jax.vmap(vm.vector_field, in_axes=(0, 0, None))
-    f_before = vf(tc, y + side[:, None] * dy, omega)
-    f_after = vf(tc, y - side[:, None] * dy, omega)
+
+    def across(scale):  # f(y - s dy) - f(y + s dy) = jump + s (J⁺ + J⁻) dy (+ O(s²) if curved)
+        return vf(tc, y - scale * side[:, None] * dy, omega) - vf(tc, y + scale * side[:, None] * dy, omega)
+
+    # Richardson: the jump without the field's own change over the offsets, which a crossing
+    # slow in g (near grazing, a small denominator below) would otherwise amplify.
+    jump = 2 * across(1.0) - across(2.0)
     dgdy = jnp.concatenate([grad, jnp.zeros_like(grad)], axis=-1)
     denom = jnp.sum(grad * v, axis=-1) + g_t
     denom = jnp.where(jnp.abs(denom) < 1e-12, jnp.where(denom < 0, -1e-12, 1e-12), denom)
-    a = jnp.where(has[:, None], (f_after - f_before) / denom[:, None], 0.0)
+    a = jnp.where(has[:, None], jump / denom[:, None], 0.0)
     return a, jnp.where(has[:, None], dgdy, 0.0)
 
 
@@ -383,6 +391,110 @@ def _dense_monodromy(vm, hb, coeffs, omega, n_steps):
     return _ordered_product(p2 @ salt @ p1)
 
 
+def _all_switch_crossings(vm, hb, coeffs, omega, t0, h):
+    """Every sign change of every switch function over the period, in time order.
+
+    The grid ``t0`` (steps of `h`) gets one more node inside each step: where a switch
+    function has an extremum there (from the Hermite cubic through its values and rates at the
+    step's ends) that may reach the other side of zero, else the middle. A switch that grazes
+    within a step, leaving and re-entering between two grid nodes (as at the onset of contact
+    loss), then changes sign on both sub-steps. Returns ``(tc, k, valid, g0, overflow)``: up to
+    ``n_steps`` crossings — times refined by Newton on the harmonic solution (unused entries
+    last, time +inf), which switch, whether the entry is a crossing, the switch's value at its
+    sub-step's start (the side it leaves) — and whether more crossings than that were found.
+    """
+    gfun = lambda t, q: vm.switch_functions(t, q, omega)
+    n_steps = t0.shape[0]
+
+    def along(tt):  # every switch function on the harmonic solution at the instants tt
+        return jax.vmap(gfun)(tt, _state(hb, coeffs, omega, tt)[0])
+
+    t_nodes = jnp.arange(n_steps + 1) * h
+    gv, dgv = jax.jvp(along, (t_nodes,), (jnp.ones_like(t_nodes),))  # (n+1, s)
+    p0, p1, m0, m1 = gv[:-1], gv[1:], dgv[:-1] * h, dgv[1:] * h
+    # Extremum of the cubic at the zero of its (linearly interpolated) rate; its value there.
+    turns = m0 * m1 < 0
+    ts = jnp.where(turns, m0 / jnp.where(turns, m0 - m1, 1.0), 0.5)
+    h00, h10, h01, h11 = 2 * ts**3 - 3 * ts**2 + 1, ts**3 - 2 * ts**2 + ts, -2 * ts**3 + 3 * ts**2, ts**3 - ts**2
+    pext = h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
+    grazes = turns & (jnp.sign(pext) != jnp.sign(p0)) & (jnp.sign(p0) == jnp.sign(p1))
+    first_grazing = jnp.take_along_axis(ts, jnp.argmax(grazes, axis=1)[:, None], 1)[:, 0]
+    split = jnp.where(jnp.any(grazes, axis=1), first_grazing, 0.5)
+    split = jnp.clip(split, 0.05, 0.95)
+    t_mid = t0 + split * h
+    g_mid = along(t_mid)
+    # Sub-steps [t0, t_mid] and [t_mid, t0 + h], in time order.
+    sub_start = jnp.stack([t0, t_mid], axis=1).ravel()
+    sub_h = jnp.stack([split * h, (1 - split) * h], axis=1).ravel()
+    ga = jnp.stack([p0, g_mid], axis=1).reshape(2 * n_steps, -1)
+    gb = jnp.stack([g_mid, p1], axis=1).reshape(2 * n_steps, -1)
+    ns = ga.shape[1]
+    ga, gb = ga.ravel(), gb.ravel()
+    crosses = jnp.sign(ga) != jnp.sign(gb)
+    (sel,) = jnp.nonzero(crosses, size=n_steps, fill_value=crosses.shape[0] - 1)
+    valid = jnp.arange(n_steps) < jnp.sum(crosses)
+    ga, gb = ga[sel], gb[sel]
+    start, width, k = sub_start[sel // ns], sub_h[sel // ns], sel % ns
+    theta = jnp.where(valid, ga / jnp.where(ga != gb, ga - gb, 1.0), 0.5)
+
+    def refine(theta, _):
+        tc = start + theta * width
+        one = lambda tt: jnp.take_along_axis(along(tt), k[:, None], 1)[:, 0]
+        g, dgdt = jax.jvp(one, (tc,), (jnp.ones_like(tc),))
+        dg = dgdt * width
+        step = jnp.where(valid & (jnp.abs(dg) > 0), g / jnp.where(jnp.abs(dg) > 0, dg, 1.0), 0.0)
+        return jnp.clip(theta - step, 0.0, 1.0), None
+
+    theta, _ = jax.lax.scan(refine, theta, None, length=6)  # near grazing the roots are flat
+    tc = jnp.where(valid, start + theta * width, jnp.inf)
+    order = jnp.argsort(tc)
+    return tc[order], k[order], valid[order], ga[order], jnp.sum(crosses) > n_steps
+
+
+def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
+    """`monodromy` for a system whose Jacobian is constant between switch crossings: exact.
+
+    Every crossing of every switch function is found on the grid of `n_steps` steps
+    (`_all_switch_crossings`); the period splits into the intervals between them, the
+    Jacobian ``A`` is evaluated at each interval's midpoint and the interval is propagated by
+    ``exp(A τ)``, with the saltation matrix at each crossing. A period without a crossing is
+    one exponential. Costs one `expm_batch` per interval (a few per period on a rotor with
+    backlash) instead of collocation on every step; exact to rounding as long as no switch
+    crosses twice within one grid step.
+    """
+    period = hb.period(omega)
+    h = period / n_steps
+    n = vm.ndof
+    minv = jnp.linalg.inv(vm.mass_matrix())
+    top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
+
+    def propagator(ta, tb):
+        tm = 0.5 * (ta + tb)
+        q, v = _state(hb, coeffs, omega, tm[None])
+        dfdq, dfdv = _force_jacobians(vm, tm, q[0], v[0], omega)
+        a = jnp.concatenate([top, jnp.concatenate([minv @ dfdq, minv @ dfdv], axis=1)], axis=0)
+        return expm_batch(((tb - ta) * a)[None])[0]
+
+    if n_switches(vm) == 0:
+        return propagator(jnp.zeros(()), period)
+    tc, k, valid, g0, overflow = _all_switch_crossings(vm, hb, coeffs, omega, jnp.arange(n_steps) * h, h)
+    m = jnp.sum(valid)
+    last = tc.shape[0] - 1
+    side = jnp.broadcast_to(g0[:, None], (g0.shape[0], n_switches(vm)))  # column k is read
+    a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0), k, valid, side)
+
+    def interval(j, p):
+        ta = jnp.where(j == 0, 0.0, tc[jnp.maximum(j - 1, 0)])
+        tb = jnp.where(j == m, period, tc[jnp.minimum(j, last)])
+        p = propagator(ta, tb) @ p
+        jj = jnp.minimum(j, last)
+        return p + jnp.where(j < m, 1.0, 0.0) * jnp.outer(a[jj], b[jj] @ p)
+
+    mono = jax.lax.fori_loop(0, m + 1, interval, jnp.eye(2 * n))
+    # More crossings than grid steps: the period is not resolved; say so with NaN.
+    return jnp.where(overflow, jnp.nan, mono)
+
+
 def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_steps: int):
     """Monodromy matrix ``(2 ndof, 2 ndof)`` over the period ``2πν/Ω`` of the solution `coeffs`.
 
@@ -394,12 +506,17 @@ def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_step
     kinks, where the field is continuous. The variational equation is that of
     ``system.variational_model()`` (the sharp-switch model for a blended one).
 
-    Systems with a `structure()` (linear part plus a few reduced coordinates) are propagated
+    Systems whose Jacobian is constant between switches (`jacobian_piecewise_constant()`: a
+    rotor with a constant-stiffness mesh and backlash, a linear system) are propagated exactly,
+    one matrix exponential per interval between crossings (`_piecewise_constant_monodromy`).
+    Other systems with a `structure()` (linear part plus a few reduced coordinates) are propagated
     by exponential collocation in the eigenbasis of the constant part (`_structured_monodromy`,
     with the structure's stored spectrum on a frozen system); others by dense
     fourth-order Magnus steps ``exp(h/2 (A1 + A2) - √3 h²/12 [A1, A2])``.
     """
     vm = system.variational_model()
+    if vm.jacobian_piecewise_constant():
+        return _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps)
     if vm.structure() is not None:
         return _structured_monodromy(vm, hb, coeffs, omega, n_steps)
     return _dense_monodromy(vm, hb, coeffs, omega, n_steps)

@@ -86,9 +86,19 @@ class AbstractComponent(eqx.Module):
         del t, q, v, omega
         return {}
 
+    def jacobian_piecewise_constant(self) -> bool:
+        """Whether the local force's Jacobians in ``(q, v)`` are constant between the zeros of
+        `switch_functions` (static). True here: constant matrices and a state-independent
+        `external_force`."""
+        return True
+
 
 class AbstractNonlinearComponent(AbstractComponent):
     """A component with a nonlinear or time-varying force besides its constant matrices."""
+
+    def jacobian_piecewise_constant(self) -> bool:
+        """False unless a subclass knows better (see `AbstractComponent`)."""
+        return False
 
     @abc.abstractmethod
     def force(self, t, q, v, omega) -> Float[Array, " n"]:
@@ -432,6 +442,10 @@ class Assembly(AbstractSystem):
         r = vecs[:, : self.n_rigid]
         sign = jnp.sign(jnp.take_along_axis(r, jnp.argmax(jnp.abs(r), axis=0)[None], axis=0))
         return r * sign
+
+    def jacobian_piecewise_constant(self) -> bool:
+        """True when every component's is (static; see `AbstractSystem`)."""
+        return all(c.jacobian_piecewise_constant() for c in self.components)
 
     def switch_functions(self, t, q, omega):
         ts, qs, _, ws = self.to_si(t, q, q, omega)

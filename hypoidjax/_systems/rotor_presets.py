@@ -107,9 +107,14 @@ def mesh_from_table(t: dict, p: dict) -> MeshModel:
         backlash=p["backlash"],
     )
     c = mesh_damping(base, t["pinion_spin_inertia"], t["gear_spin_inertia"], p["mesh_damping_ratio"])
-    k = jnp.array([p["mesh_stiffness"], p["stiffness_variation"], 0.0])
     te = jnp.array([0.0, 0.0, p["te_amplitude"]])
-    c = jnp.stack([c, 0.0 * c, 0.0 * c])
+    if isinstance(p["stiffness_variation"], (int, float)) and p["stiffness_variation"] == 0:
+        # A time-invariant mesh stores constant series: its Jacobian is then piecewise
+        # constant (static shapes), which Floquet propagates exactly, interval by interval.
+        k, c = jnp.array([p["mesh_stiffness"]]), jnp.stack([c])
+    else:
+        k = jnp.array([p["mesh_stiffness"], p["stiffness_variation"], 0.0])
+        c = jnp.stack([c, 0.0 * c, 0.0 * c])
     return MeshModel(_flank(base.drive, k, c, te), _flank(base.coast, k, c, te), base.backlash, base.n_teeth_pinion)
 
 
