@@ -437,15 +437,26 @@ def _all_switch_crossings(vm, hb, coeffs, omega, t0, h):
     start, width, k = sub_start[sel // ns], sub_h[sel // ns], sel % ns
     theta = jnp.where(valid, ga / jnp.where(ga != gb, ga - gb, 1.0), 0.5)
 
-    def refine(theta, _):
-        tc = start + theta * width
-        one = lambda tt: jnp.take_along_axis(along(tt), k[:, None], 1)[:, 0]
-        g, dgdt = jax.jvp(one, (tc,), (jnp.ones_like(tc),))
-        dg = dgdt * width
-        step = jnp.where(valid & (jnp.abs(dg) > 0), g / jnp.where(jnp.abs(dg) > 0, dg, 1.0), 0.0)
-        return jnp.clip(theta - step, 0.0, 1.0), None
+    def refine(idx):  # Newton on the harmonic solution for the entries idx, dg/dt = ∂g/∂t + ∇g·q'
+        st, wd, kk, ok = start[idx], width[idx], k[idx], valid[idx]
 
-    theta, _ = jax.lax.scan(refine, theta, None, length=6)  # near grazing the roots are flat
+        def step(th, _):
+            tc = st + th * wd
+            q, v = _state(hb, coeffs, omega, tc)
+            g, dgdt = jax.vmap(lambda t, q, v: jax.jvp(gfun, (t, q), (jnp.ones_like(t), v)))(tc, q, v)
+            g, dg = jnp.take_along_axis(g, kk[:, None], 1)[:, 0], jnp.take_along_axis(dgdt, kk[:, None], 1)[:, 0] * wd
+            d = jnp.where(ok & (jnp.abs(dg) > 0), g / jnp.where(jnp.abs(dg) > 0, dg, 1.0), 0.0)
+            return jnp.clip(th - d, 0.0, 1.0), None
+
+        # Six steps: near grazing the roots are flat.
+        return theta.at[idx].set(jax.lax.scan(step, theta[idx], None, length=6)[0])
+
+    few = min(8, n_steps)  # usually a handful of crossings: refine only the first entries
+    n_cross = jnp.sum(crosses)
+    theta = jax.lax.switch(
+        jnp.where(n_cross == 0, 0, jnp.where(n_cross <= few, 1, 2)),
+        (lambda: theta, lambda: refine(np.arange(few)), lambda: refine(np.arange(n_steps))),
+    )
     tc = jnp.where(valid, start + theta * width, jnp.inf)
     order = jnp.argsort(tc)
     return tc[order], k[order], valid[order], ga[order], jnp.sum(crosses) > n_steps
@@ -481,7 +492,19 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
     m = jnp.sum(valid)
     last = tc.shape[0] - 1
     side = jnp.broadcast_to(g0[:, None], (g0.shape[0], n_switches(vm)))  # column k is read
-    a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0), k, valid, side)
+
+    zeros = jnp.zeros((tc.shape[0], 2 * n))
+
+    def saltations(count):  # of the first `count` entries (the crossings come first)
+        i = np.arange(count)
+        a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0)[i], k[i], valid[i], side[i])
+        return zeros.at[i].set(a), zeros.at[i].set(b)
+
+    few = min(8, n_steps)
+    a, b = jax.lax.switch(
+        jnp.where(m == 0, 0, jnp.where(m <= few, 1, 2)),
+        (lambda: (zeros, zeros), lambda: saltations(few), lambda: saltations(n_steps)),
+    )
 
     def interval(j, p):
         ta = jnp.where(j == 0, 0.0, tc[jnp.maximum(j - 1, 0)])
