@@ -51,10 +51,11 @@ def _force_jacobians(system: AbstractSystem, t, q, v, omega):
     return -s.K + b @ gz @ b.T, -s.C + b @ gzd @ b.T
 
 
-def _jacobian_matrix(system: AbstractSystem, t, q, v, omega):
+def _jacobian_matrix(system: AbstractSystem, t, q, v, omega, minv=None):
+    """The state matrix ``A(t)`` at one instant; `minv` = ``M⁻¹`` if the caller has it."""
     n = system.ndof
     dfdq, dfdv = _force_jacobians(system, t, q, v, omega)
-    minv = jnp.linalg.inv(system.mass_matrix())
+    minv = jnp.linalg.inv(system.mass_matrix()) if minv is None else minv
     top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
     bottom = jnp.concatenate([minv @ dfdq, minv @ dfdv], axis=1)
     return jnp.concatenate([top, bottom], axis=0)
@@ -239,7 +240,7 @@ def _structured_monodromy(vm, hb, coeffs, omega, n_steps):
     w1, w2 = _split_weights(spec.lam, ha, hb_, has, h)
     f1 = _collocation_factors(vm, spec, hb, coeffs, omega, t0, ha, w1)
     f2 = _collocation_factors(vm, spec, hb, coeffs, omega, t0 + ha, hb_, w2)
-    df, ry = _saltation_rank_one(vm, hb, coeffs, omega, t0 + ha, k, has, g0)
+    df, ry = _saltation_rank_one(vm, hb, coeffs, omega, t0 + ha, k, has, _own(g0, k))
     sl = (spec.xinv @ df.T.astype(spec.x.dtype)).T  # (k, 2n): X⁻¹ Δf / denominator
     sr = ry.astype(spec.x.dtype) @ spec.x  # (k, 2n): ∇gᵀ X
 
@@ -325,7 +326,7 @@ def _switch_fractions(vm, hb, coeffs, omega, t0, h):
     crosses = jnp.sign(g0) != jnp.sign(g1)
     frac = jnp.where(crosses, g0 / jnp.where(crosses, g0 - g1, 1.0), 2.0)
     k = jnp.argmin(frac, axis=1)
-    theta = jnp.take_along_axis(frac, k[:, None], axis=1)[:, 0]
+    theta = _own(frac, k)
     has = theta <= 1.0
     theta = jnp.where(has, theta, 0.5)
 
@@ -335,8 +336,8 @@ def _switch_fractions(vm, hb, coeffs, omega, t0, h):
     def refine(theta, _):
         tc = t0 + theta * h
         g, dgdt = jax.jvp(along, (tc,), (jnp.ones_like(tc),))
-        gk = jnp.take_along_axis(g, k[:, None], axis=1)[:, 0]
-        dg = jnp.take_along_axis(dgdt, k[:, None], axis=1)[:, 0] * h
+        gk = _own(g, k)
+        dg = _own(dgdt, k) * h
         step = jnp.where(has & (jnp.abs(dg) > 0), gk / jnp.where(jnp.abs(dg) > 0, dg, 1.0), 0.0)
         return jnp.clip(theta - step, 0.0, 1.0), None
 
@@ -344,17 +345,33 @@ def _switch_fractions(vm, hb, coeffs, omega, t0, h):
     return theta, k, has, g0
 
 
-def _saltation_rank_one(vm, hb, coeffs, omega, tc, k, has, g0):
+def _own(values, k):
+    """``values[i, k[i]]``: each row's entry of its own switch."""
+    return jnp.take_along_axis(values, k[:, None], axis=1)[:, 0]
+
+
+def _leading(count, n, fn, none):
+    """`fn` on the first few (8) entries when at most that many of the `n` are used (the usual
+    case), on all `n` otherwise, `none()` when `count` is zero: an XLA switch, one branch runs."""
+    few = min(8, n)
+    return jax.lax.switch(
+        jnp.where(count == 0, 0, jnp.where(count <= few, 1, 2)),
+        (none, lambda: fn(np.arange(few)), lambda: fn(np.arange(n))),
+    )
+
+
+def _saltation_rank_one(vm, hb, coeffs, omega, tc, k, has, g_before):
     """Saltation matrices ``S = I + a bᵀ`` at the crossings `tc`: ``a = (f⁺ - f⁻)/(∇g · f⁻ + ∂g/∂t)``,
-    ``b = ∇g`` (gradient in the state).
+    ``b = ∇g`` (gradient in the state). `k`: which switch crosses; `g_before`: its value before
+    the crossing (the side it leaves).
 
     Both zero where a step has no crossing (``S = I``); at kinks ``f⁺ = f⁻`` and ``S = I``.
     """
     gfun = lambda t, q: vm.switch_functions(t, q, omega)
     q, v = _state(hb, coeffs, omega, tc)
     grad = jnp.take_along_axis(jax.vmap(jax.jacfwd(gfun, argnums=1))(tc, q), k[:, None, None], axis=1)[:, 0]
-    g_t = jnp.take_along_axis(jax.vmap(jax.jacfwd(gfun, argnums=0))(tc, q), k[:, None], axis=1)[:, 0]
-    side = jnp.sign(jnp.take_along_axis(g0, k[:, None], axis=1)[:, 0])
+    g_t = _own(jax.vmap(jax.jacfwd(gfun, argnums=0))(tc, q), k)
+    side = jnp.sign(g_before)
     nrm = grad / jnp.maximum(jnp.linalg.norm(grad, axis=-1, keepdims=True), 1e-300)
     eps = 1e-7
     y = jnp.concatenate([q, v], axis=-1)
@@ -386,7 +403,7 @@ def _dense_monodromy(vm, hb, coeffs, omega, n_steps):
     ha, hb_ = theta * h, (1 - theta) * h
     p1 = expm_batch(_magnus4(vm, t0, ha, coeffs, hb, omega))
     p2 = expm_batch(_magnus4(vm, t0 + ha, hb_, coeffs, hb, omega))
-    a, b = _saltation_rank_one(vm, hb, coeffs, omega, t0 + ha, k, has, g0)
+    a, b = _saltation_rank_one(vm, hb, coeffs, omega, t0 + ha, k, has, _own(g0, k))
     salt = jnp.eye(a.shape[-1]) + a[:, :, None] * b[:, None, :]
     return _ordered_product(p2 @ salt @ p1)
 
@@ -431,8 +448,9 @@ def _all_switch_crossings(vm, hb, coeffs, omega, t0, h):
     ns = ga.shape[1]
     ga, gb = ga.ravel(), gb.ravel()
     crosses = jnp.sign(ga) != jnp.sign(gb)
+    n_cross = jnp.sum(crosses)
     (sel,) = jnp.nonzero(crosses, size=n_steps, fill_value=crosses.shape[0] - 1)
-    valid = jnp.arange(n_steps) < jnp.sum(crosses)
+    valid = jnp.arange(n_steps) < n_cross
     ga, gb = ga[sel], gb[sel]
     start, width, k = sub_start[sel // ns], sub_h[sel // ns], sel % ns
     theta = jnp.where(valid, ga / jnp.where(ga != gb, ga - gb, 1.0), 0.5)
@@ -444,22 +462,17 @@ def _all_switch_crossings(vm, hb, coeffs, omega, t0, h):
             tc = st + th * wd
             q, v = _state(hb, coeffs, omega, tc)
             g, dgdt = jax.vmap(lambda t, q, v: jax.jvp(gfun, (t, q), (jnp.ones_like(t), v)))(tc, q, v)
-            g, dg = jnp.take_along_axis(g, kk[:, None], 1)[:, 0], jnp.take_along_axis(dgdt, kk[:, None], 1)[:, 0] * wd
+            g, dg = _own(g, kk), _own(dgdt, kk) * wd
             d = jnp.where(ok & (jnp.abs(dg) > 0), g / jnp.where(jnp.abs(dg) > 0, dg, 1.0), 0.0)
             return jnp.clip(th - d, 0.0, 1.0), None
 
         # Six steps: near grazing the roots are flat.
         return theta.at[idx].set(jax.lax.scan(step, theta[idx], None, length=6)[0])
 
-    few = min(8, n_steps)  # usually a handful of crossings: refine only the first entries
-    n_cross = jnp.sum(crosses)
-    theta = jax.lax.switch(
-        jnp.where(n_cross == 0, 0, jnp.where(n_cross <= few, 1, 2)),
-        (lambda: theta, lambda: refine(np.arange(few)), lambda: refine(np.arange(n_steps))),
-    )
+    theta = _leading(n_cross, n_steps, refine, lambda: theta)
     tc = jnp.where(valid, start + theta * width, jnp.inf)
     order = jnp.argsort(tc)
-    return tc[order], k[order], valid[order], ga[order], jnp.sum(crosses) > n_steps
+    return tc[order], k[order], valid[order], ga[order], n_cross > n_steps
 
 
 def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
@@ -476,14 +489,12 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
     period = hb.period(omega)
     h = period / n_steps
     n = vm.ndof
-    minv = jnp.linalg.inv(vm.mass_matrix())
-    top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
+    minv = jnp.linalg.inv(vm.mass_matrix())  # once, not in every interval of the loop below
 
     def propagator(ta, tb):
         tm = 0.5 * (ta + tb)
         q, v = _state(hb, coeffs, omega, tm[None])
-        dfdq, dfdv = _force_jacobians(vm, tm, q[0], v[0], omega)
-        a = jnp.concatenate([top, jnp.concatenate([minv @ dfdq, minv @ dfdv], axis=1)], axis=0)
+        a = _jacobian_matrix(vm, tm, q[0], v[0], omega, minv)
         return expm_batch(((tb - ta) * a)[None])[0]
 
     if n_switches(vm) == 0:
@@ -491,20 +502,13 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
     tc, k, valid, g0, overflow = _all_switch_crossings(vm, hb, coeffs, omega, jnp.arange(n_steps) * h, h)
     m = jnp.sum(valid)
     last = tc.shape[0] - 1
-    side = jnp.broadcast_to(g0[:, None], (g0.shape[0], n_switches(vm)))  # column k is read
-
     zeros = jnp.zeros((tc.shape[0], 2 * n))
 
-    def saltations(count):  # of the first `count` entries (the crossings come first)
-        i = np.arange(count)
-        a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0)[i], k[i], valid[i], side[i])
+    def saltations(i):  # of the entries i (the crossings come first)
+        a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0)[i], k[i], valid[i], g0[i])
         return zeros.at[i].set(a), zeros.at[i].set(b)
 
-    few = min(8, n_steps)
-    a, b = jax.lax.switch(
-        jnp.where(m == 0, 0, jnp.where(m <= few, 1, 2)),
-        (lambda: (zeros, zeros), lambda: saltations(few), lambda: saltations(n_steps)),
-    )
+    a, b = _leading(m, n_steps, saltations, lambda: (zeros, zeros))
 
     def interval(j, p):
         ta = jnp.where(j == 0, 0.0, tc[jnp.maximum(j - 1, 0)])
