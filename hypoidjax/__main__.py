@@ -1,8 +1,6 @@
 """``python -m hypoidjax``: the same as the ``hypoidjax`` command."""
 
-import sys
-
-from .cli import main
+from .cli import entry
 
 
-sys.exit(main())
+entry()

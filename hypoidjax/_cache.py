@@ -9,16 +9,17 @@ combination rejects cached executables and the status says so. ``HYPOIDJAX_NO_CA
 ``path=False`` leaves the cache off. [`hypoidjax.cache_status`][] reports the hits and
 writes seen so far (from ``jax.monitoring`` events).
 
-With the cache on, the continuation loop and the bifurcation locator are also stored as traced
-programs (`jax.export` artefacts, in ``programs/`` of the cache directory), so that a later
-process of the same package version skips the Python trace and lowering as well
-(`compiled_program`), and the presets' build-time constants (shaft condensations, bearing
-operating points, spectra: seconds of small eager computations) are stored as values
-(`stored_value`, in ``values/``).
+With the cache on, the continuation's start guess, loop and bifurcation locator are also stored
+as compiled programs (XLA executables, in ``programs/`` of the cache directory), so that a
+later process of the same package version on the same machine skips the Python trace, the
+lowering and the cache lookup as well (`compiled_program`), and the presets' build-time
+constants (shaft condensations, bearing operating points, spectra: seconds of small eager
+computations) are stored as values (`stored_value`, in ``values/``).
 """
 
 import os
 import pathlib
+import threading
 import time
 
 import jax
@@ -138,11 +139,12 @@ def cache_status() -> dict:
 
 # The persistent cache stores compiled executables, but a new process must still trace and lower
 # the Python program (several seconds for a branch with stability and the bifurcation locator)
-# before it can look one up. With the cache on, `compiled_program` also stores the lowered
-# program itself (a `jax.export` artefact) under a key of everything that shapes it: the static
-# part of the arguments, the shapes and dtypes of their arrays, the versions of jax and the
-# libraries traced into it, and the source of this package. A later process deserialises it and
-# compiles it through the persistent cache, skipping the trace. Arguments holding a class or a
+# before it can look one up. With the cache on, `compiled_program` also stores the compiled
+# executable itself under a key of everything that shapes it: the static part of the arguments,
+# the shapes and dtypes of their arrays, the versions of jax and the libraries traced into it,
+# the source of this package, and the machine (backend, device kind, XLA flags, CPU model and
+# instruction sets: an executable is machine code for this CPU). A later process deserialises
+# it and runs it. Arguments holding a class or a
 # function from outside this package (a user's system) are never stored: their source is not in
 # the key, so they are traced as usual.
 
@@ -203,8 +205,24 @@ def _source_hash() -> str:
             except metadata.PackageNotFoundError:
                 h.update(dist.encode())
         h.update(f"{jax.default_backend()} x64={jax.config.jax_enable_x64}".encode())
+        h.update(_machine().encode())
         _SOURCE_HASH.append(h.hexdigest())
     return _SOURCE_HASH[0]
+
+
+def _machine() -> str:
+    """The platform, device kind, XLA flags and CPU (model, instruction sets) executables are built for."""
+    import platform
+
+    dev = jax.devices()[0]
+    cpu = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = "".join(sorted({ln for ln in f if ln.startswith(("model name", "flags", "Features"))}))
+    except OSError:
+        pass
+    flags = os.environ.get("XLA_FLAGS", "")  # e.g. the optimisation level the tests compile at
+    return f"{platform.machine()} {platform.processor()} {dev.platform} {dev.device_kind} {flags} {cpu}"
 
 
 def _program_key(name: str, args) -> str | None:
@@ -233,12 +251,86 @@ def _write_blob(path: pathlib.Path, blob: bytes) -> None:
     atomic_write(path, lambda f: f.write(blob), binary=True)
 
 
+def _private_hooks() -> bool:
+    """Whether this jax has the two internals the executable store needs (see `compiled_program`)."""
+    try:
+        from jax._src import compilation_cache
+        from jax._src.lax import linalg
+    except ImportError:
+        return False
+    return hasattr(linalg, "initialize_lapack") and hasattr(compilation_cache, "_cache_used")
+
+
+_COMPILE_LOCK = threading.Lock()
+
+
+def _fresh_compile(lowered):
+    """`lowered.compile()` without reading JAX's persistent cache.
+
+    jaxlib 0.10.2 re-serialises an executable read from the persistent cache into one that
+    fails in another process (``Function broadcast_select_fusion.5 not found``): a stored
+    executable must come from a compile.
+    """
+    from jax._src import compilation_cache
+
+    with _COMPILE_LOCK:
+        compilation_cache.is_cache_used(jax.devices()[0].client)  # settle the once-per-process check
+        used = compilation_cache._cache_used
+        compilation_cache._cache_used = False
+        try:
+            return lowered.compile()
+        finally:
+            compilation_cache._cache_used = used
+
+
+def _executable_blob(compiled) -> bytes | None:
+    """The pickled XLA executable of `compiled` (of flat array arguments), or None when it
+    cannot be reloaded in another process: host callbacks (an `eqx.error_if` in a component)
+    and effects refer to this process's Python objects."""
+    import pickle
+
+    from jax.experimental import serialize_executable
+
+    unloaded = getattr(compiled._executable, "_unloaded_executable", None)
+    if unloaded is None or unloaded.host_callbacks or unloaded.keepalive:
+        return None
+    if unloaded.ordered_effects or unloaded.unordered_effects:
+        return None
+    try:
+        return pickle.dumps(serialize_executable.serialize(compiled), protocol=4)
+    except Exception:  # e.g. hoisted constants (`NotImplementedError` in this jax)
+        return None
+
+
+def _load_executable(blob: bytes):
+    """The executable of `_executable_blob`, loaded.
+
+    jaxlib's LAPACK kernels are loaded first, as lowering a linear solve or an eigenproblem
+    would: an executable that was not lowered in this process finds their function pointers
+    unset and crashes the process at its first call (measured: a segmentation fault in the ch3
+    continuation loop).
+    """
+    import pickle
+
+    from jax._src.lax import linalg
+    from jax.experimental import serialize_executable
+
+    linalg.initialize_lapack()
+    payload, in_tree, out_tree = pickle.loads(blob)
+    return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+
+
 def compiled_program(fn, args: tuple, name: str):
     """`fn` (an `eqx.filter_jit` function) compiled for `args`, through the program store when on.
 
+    A stored program is the XLA executable itself, compiled for the arrays of `args`, pickled
+    with the template of its output: a hit deserialises it and runs, with no trace, no lowering
+    and no lookup in the persistent cache. Programs whose executables refer to this process
+    (host callbacks) are compiled and not stored.
+
     **Returns:** ``(call, stored)``: `call(*args_like)` runs the compiled program on arguments of
     the same structure; `stored` is ``"hit"`` (read back, no trace), ``"written"``, or ``None``
-    (the store is off or the arguments cannot be keyed).
+    (the store is off, the arguments cannot be keyed or the executable cannot be stored).
     """
     import pickle
 
@@ -246,21 +338,19 @@ def compiled_program(fn, args: tuple, name: str):
 
     if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args)):
         return fn, None  # under a transformation (a vmap over systems): the jitted function itself
-    key = _program_key(name, args) if _STATE["enabled"] else None
+    key = _program_key(name, args) if _STATE["enabled"] and _private_hooks() else None
     if key is None:
         return fn.lower(*args).compile(), None
     if key in _PROGRAMS:
         return _PROGRAMS[key], "hit"
-    folder = pathlib.Path(_STATE["path"]) / "programs"
-    path = folder / f"{name}-{key}.bin"
-    dyn, static = eqx.partition(args, eqx.is_array)
-    leaves, treedef = jax.tree_util.tree_flatten(dyn)
-    stored = None
+    path = pathlib.Path(_STATE["path"]) / "programs" / f"{name}-{key}.xla"
     try:
-        exported, template = pickle.loads(path.read_bytes())
-        exported = jax.export.deserialize(bytearray(exported))
+        blob, template = pickle.loads(path.read_bytes())
+        compiled = _load_executable(blob)
         stored = "hit"
-    except Exception:  # absent, truncated, from another version: trace it
+    except Exception:  # absent, truncated, from another jaxlib: compile it
+        dyn, static = eqx.partition(args, eqx.is_array)
+        leaves, treedef = jax.tree_util.tree_flatten(dyn)
         box = {}
 
         def flat(*lv):
@@ -268,18 +358,15 @@ def compiled_program(fn, args: tuple, name: str):
             box["template"] = jax.tree_util.tree_map(lambda x: _Slot() if eqx.is_array(x) else x, out)
             return [x for x in jax.tree_util.tree_leaves(out) if eqx.is_array(x)]
 
-        try:
-            exported = jax.export.export(jax.jit(flat))(*leaves)
-        except Exception:  # e.g. a host callback (an `eqx.error_if` in a component): not exportable
-            _PROGRAMS[key] = compiled = fn.lower(*args).compile()
-            return compiled, None
-        template = box["template"]
-        try:
-            _write_blob(path, pickle.dumps((exported.serialize(), template), protocol=4))
-            stored = "written"
-        except Exception:  # an unwritable cache or an unserialisable program: run it unstored
-            stored = None
-    compiled = jax.jit(exported.call).lower(*leaves).compile()
+        compiled = _fresh_compile(jax.jit(flat).lower(*leaves))
+        template, blob = box["template"], _executable_blob(compiled)
+        stored = None
+        if blob is not None:
+            try:
+                _write_blob(path, pickle.dumps((blob, template), protocol=4))
+                stored = "written"
+            except Exception:  # an unwritable cache or an unpicklable template: run it unstored
+                pass
 
     def call(*a):
         lv = jax.tree_util.tree_leaves(eqx.filter(a, eqx.is_array))

@@ -42,6 +42,28 @@ def test_presets_and_studies_listings(capsys):
     assert all(s.DESCRIPTION in line for s, line in zip(STUDIES, out))
 
 
+def test_the_command_exits_promptly_with_its_code_and_its_output_flushed(tmp_path):
+    """``python -m hypoidjax`` (the console script's `entry`) skips the interpreter teardown:
+    what it printed still arrives whole, an atexit handler still runs, and the code is kept."""
+    import subprocess
+    import sys
+
+    marker = tmp_path / "atexit-ran"
+    code = (
+        "import atexit, pathlib, sys; atexit.register(pathlib.Path(sys.argv[1]).touch); "
+        "sys.argv = ['hypoidjax'] + sys.argv[2:]; from hypoidjax.cli import entry; entry()"
+    )
+    ok = subprocess.run([sys.executable, "-c", code, str(marker), "presets"], capture_output=True, text=True)
+    assert ok.returncode == 0 and marker.exists()
+    assert [line.split()[0] for line in ok.stdout.splitlines()] == list(hypoidjax.presets.PRESETS)
+    bad = subprocess.run(
+        [sys.executable, "-m", "hypoidjax", "frf", "no-such-preset", "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and "no-such-preset" in bad.stderr and "Traceback" not in bad.stderr
+
+
 def _subparsers():
     parser = build_parser()
     action = next(a for a in parser._actions if a.dest == "command")

@@ -10,6 +10,7 @@ stderr naming the option, config key or path).
 """
 
 import argparse
+import os
 import sys
 
 from ..io import check_output_dir
@@ -61,5 +62,26 @@ def _one_line(e: Exception) -> str:
     return " ".join(str(e).split())
 
 
+def entry() -> None:
+    """The ``hypoidjax`` console script: `main`, then a prompt exit.
+
+    After a JAX run the interpreter's teardown (clearing the modules, destroying the XLA
+    client and its executables) takes 0.4-0.7 s on a 2-core CPU, a sixth of a repeated
+    ``hypoidjax frf ch3-baseline``. Once the command has returned, every file is written and
+    closed, so the exit handlers are run, the streams flushed, and the process ends without
+    the teardown. ``HYPOIDJAX_FULL_EXIT=1`` keeps the ordinary exit (e.g. for tools that
+    inspect the interpreter at shutdown). `main` itself, called from Python, exits nothing.
+    """
+    code = main()
+    if os.environ.get("HYPOIDJAX_FULL_EXIT"):
+        sys.exit(code)
+    import atexit
+
+    atexit._run_exitfuncs()  # logging, coverage, thread pools: what an ordinary exit would run
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
