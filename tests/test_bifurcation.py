@@ -167,6 +167,40 @@ def test_baseline_folds_once_and_segments_end_at_located_points(baseline):
     assert ends <= located | {0.2, 2.5}
 
 
+def test_folds_located_coarsely_first_give_the_points_of_locating_each_fully(monkeypatch):
+    """Folds that may merge are located to 1e-6 first and again to `omega_tol` only if kept: the
+    kept points are bit for bit those of locating every fold to `omega_tol` (the TE 0.225 pair
+    at R = 8 turns back and forth at its impact corners: 10 fold brackets, 9 of them close)."""
+    from hypoidjax._solvers import continuation as C
+
+    system = hj.preset("ch4-te-0.225")
+    b = hj.continuation(system, 0.2, 2.5, harmonics=8)
+    assert len(C._fold_neighbours(C._brackets(b, True), np.asarray(b.omega)[: len(b)], 2e-3)) >= 4
+    monkeypatch.setattr(C, "_COARSE_OMEGA_TOL", 0.0)  # every fold to omega_tol, the merge after
+    full = hj.continuation(system, 0.2, 2.5, harmonics=8)
+    assert len(b.bifurcations("fold")) == 2
+    for p, q in zip(b.bifurcations(), full.bifurcations(), strict=True):
+        assert (p.kind, p.index, float(p.omega)) == (q.kind, q.index, float(q.omega))
+        assert np.array_equal(np.asarray(p.coeffs), np.asarray(q.coeffs)) and bool(p.converged)
+
+
+def test_a_merge_within_the_coarse_tolerance_of_its_threshold_is_undecided():
+    """`_merge_is_decided` refuses coarse folds whose clusters or extremes could change within
+    twice their tolerance (they are then all located to `omega_tol` before merging)."""
+    from types import SimpleNamespace
+
+    from hypoidjax._solvers.continuation import _merge_folds, _merge_is_decided
+
+    fold = lambda i, w: SimpleNamespace(kind="fold", index=i, omega=w, coeffs=np.ones((3, 1)))
+    slope = np.array([1.0] * 10)  # increasing Ω before every fold: a cluster keeps its largest Ω
+    apart = [fold(2, 1.0), fold(5, 1.0 + 2e-3 + 1e-5)]  # 1e-5 beyond the merge distance
+    assert _merge_is_decided(apart, slope, 2e-3, 1e-6) and not _merge_is_decided(apart, slope, 2e-3, 1e-5)
+    assert len(_merge_folds(apart, slope, 2e-3)) == 2
+    tie = [fold(2, 1.0), fold(5, 1.0 + 1e-4), fold(8, 1.0 + 1e-4 - 1e-6)]  # one cluster, its top two 1e-6 apart
+    assert len(_merge_folds(tie, slope, 2e-3)) == 1
+    assert _merge_is_decided(tie, slope, 2e-3, 1e-7) and not _merge_is_decided(tie, slope, 2e-3, 1e-6)
+
+
 def _shoot(system, y, omega, iters=8):
     """Periodic orbit by Newton on the period map ``P(y) - y`` (diffrax, central differences)."""
     from hypoidjax._solvers.floquet import _period_map

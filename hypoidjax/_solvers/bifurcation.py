@@ -287,8 +287,11 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
         else:
             mu = no_multipliers(u)
             tests = jnp.stack([fold_test(t), jnp.nan, jnp.nan])
-        slope = jax.jvp(lambda uu: _rms(system, hb, uu, shape, opts.dof), (u,), (t,))[1]
+        slope = jax.lax.cond(kind == PEAK, rms_slope, lambda uu, tt: jnp.zeros(()), u, t)
         return u, mu, jnp.concatenate([tests, slope[None]])[kind], ok
+
+    def rms_slope(u, t):  # only the peak's test (the full coefficients' derivative: not free)
+        return jax.jvp(lambda uu: _rms(system, hb, uu, shape, opts.dof), (u,), (t,))[1]
 
     n_mu = n_multipliers(system)
     ua, mua, ga, oka = evaluate(jnp.zeros(()))

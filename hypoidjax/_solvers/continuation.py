@@ -485,10 +485,28 @@ def _is_neimark_sacker(mu) -> bool:
     return bool(pair.any())
 
 
-def _close(p: BifurcationPoint, q: BifurcationPoint, merge: float) -> bool:
-    """Whether two folds are closer than `merge` in Ω and 10 % in the state."""
+def _close(p: BifurcationPoint, q: BifurcationPoint, merge: float, state: float = 0.1) -> bool:
+    """Whether two folds are closer than `merge` in Ω and `state` (10 %) in the state."""
     dc = np.linalg.norm(np.asarray(p.coeffs) - np.asarray(q.coeffs))
-    return abs(float(p.omega) - float(q.omega)) < merge and dc < 0.1 * (1 + np.linalg.norm(np.asarray(q.coeffs)))
+    return abs(float(p.omega) - float(q.omega)) < merge and dc < state * (1 + np.linalg.norm(np.asarray(q.coeffs)))
+
+
+def _fold_clusters(folds: list, merge: float, state: float = 0.1) -> list[list]:
+    """Runs of consecutive folds, each closer than `merge` in Ω and `state` in the state to the last."""
+    clusters = []
+    for p in folds:
+        if clusters and _close(p, clusters[-1][-1], merge, state):
+            clusters[-1].append(p)
+        else:
+            clusters.append([p])
+    return clusters
+
+
+def _extreme(cluster: list, domega_ds):
+    """The fold an odd cluster stands for: its largest Ω for a turn from increasing to
+    decreasing Ω, its smallest for the opposite turn."""
+    right = domega_ds[cluster[0].index - 1] > 0
+    return (max if right else min)(cluster, key=lambda q: float(q.omega))
 
 
 def _merge_folds(located: list, domega_ds, merge: float) -> list:
@@ -500,17 +518,46 @@ def _merge_folds(located: list, domega_ds, merge: float) -> list:
     increasing to decreasing Ω); an even cluster is a wiggle, not a fold, and is dropped.
     """
     folds = [p for p in located if p.kind == "fold"]
-    keep, cluster = [], []
-    for p in folds + [None]:
-        if p is not None and cluster and _close(p, cluster[-1], merge):
-            cluster.append(p)
-            continue
-        if len(cluster) % 2 == 1:
-            right = domega_ds[cluster[0].index - 1] > 0
-            keep.append((max if right else min)(cluster, key=lambda q: float(q.omega)))
-        cluster = [] if p is None else [p]
-    kept = {id(p) for p in keep}
+    kept = {id(_extreme(c, domega_ds)) for c in _fold_clusters(folds, merge) if len(c) % 2 == 1}
     return [p for p in located if p.kind != "fold" or id(p) in kept]
+
+
+def _merge_is_decided(folds: list, domega_ds, merge: float, slack: float) -> bool:
+    """Whether `_merge_folds` keeps the same folds for any Ω within `slack` of the given ones.
+
+    The clusters must be the same with the Ω-threshold `2 slack` larger or smaller and the state
+    threshold 10 % looser or stricter, and each odd cluster's extreme must lead its next most
+    extreme member by more than `2 slack`.
+    """
+    index = lambda clusters: [[p.index for p in c] for c in clusters]
+    tight = _fold_clusters(folds, merge - 2 * slack, 0.09)
+    if index(tight) != index(_fold_clusters(folds, merge + 2 * slack, 0.11)):
+        return False
+    for c in tight:
+        if len(c) % 2 == 1 and len(c) > 1:
+            best = _extreme(c, domega_ds)
+            if min(abs(float(q.omega) - float(best.omega)) for q in c if q is not best) <= 2 * slack:
+                return False
+    return True
+
+
+def _fold_neighbours(brackets: list, omega, merge: float) -> set[int]:
+    """Fold brackets within ``2 merge`` in Ω of the next or the previous fold bracket: only
+    these can join a cluster (a located fold lies beyond its bracket's Ω-range by its sagitta,
+    far below `merge` at the continuation's step sizes)."""
+    idx = [i for i, kind in brackets if kind == "fold"]
+    near = set()
+    for i, j in zip(idx, idx[1:]):
+        lo_i, hi_i = sorted((omega[i - 1], omega[i]))
+        lo_j, hi_j = sorted((omega[j - 1], omega[j]))
+        if max(lo_j - hi_i, lo_i - hi_j) < 2 * merge:
+            near |= {i, j}
+    return near
+
+
+#: Folds that may join a cluster are first located to this in Ω (the merge decisions need far
+#: less than `omega_tol`); those the merge keeps are then located again to `omega_tol`.
+_COARSE_OMEGA_TOL = 1e-6
 
 
 def _locate_opts(hb, opts: _Options, omega_tol: float):
@@ -529,21 +576,40 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     omega = np.asarray(branch.omega)[:n]
     u = np.concatenate([unknowns, omega[:, None]], axis=1)
     lopts = _locate_opts(hb, opts, omega_tol)
+    coarse_tol = max(omega_tol, _COARSE_OMEGA_TOL)
+    coarse_opts = eqx.tree_at(lambda o: o.omega_tol, lopts, jnp.asarray(coarse_tol, float))
     fn = _locate_point if locate_fn is None else locate_fn
 
-    def locate(ua, ub, kind):
+    def locate(ua, ub, kind, options=lopts):
         """``(u, multipliers, test, converged, coeffs)`` of the located point."""
         ua, ub = jnp.asarray(ua), jnp.asarray(ub)
-        u_, mu, g, ok, _, coeffs = fn(system, hb, ua, ub, jnp.asarray(KINDS.index(kind)), lopts)
+        u_, mu, g, ok, _, coeffs = fn(system, hb, ua, ub, jnp.asarray(KINDS.index(kind)), options)
         return u_, mu, g, ok, coeffs
 
+    def record(i, kind, options=lopts):
+        return _point_record(hb, kind, i, *locate(u[i - 1], u[i], kind, options), opts.dof)
+
+    domega_ds = np.asarray(branch.domega_ds)[:n]
+    brackets = _brackets(branch, opts.stability)
+    # Folds that may merge (the back-and-forth at impact corners: 22 of the light rotor's 26
+    # fold brackets, 10-30 iterations each) are located coarsely first; the merge is decided on
+    # them when no fold within the coarse tolerance could change it, and only the folds it keeps
+    # are located to `omega_tol`. Otherwise every fold is located to `omega_tol`, as before.
+    rough = _fold_neighbours(brackets, omega, fold_merge) if fold_merge > 0 and coarse_tol > omega_tol else set()
     located = []
-    for i, kind in _brackets(branch, opts.stability):
-        out = locate(u[i - 1], u[i], kind)
-        if kind == "neimark-sacker" and not _is_neimark_sacker(out[1]):
+    for i, kind in brackets:
+        pt = record(i, kind, coarse_opts if i in rough and kind == "fold" else lopts)
+        if kind == "neimark-sacker" and not _is_neimark_sacker(pt.multipliers):
             continue
-        located.append(_point_record(hb, kind, i, *out, opts.dof))
-    located = _merge_folds(located, np.asarray(branch.domega_ds)[:n], fold_merge)
+        located.append(pt)
+    folds = [p for p in located if p.kind == "fold"]
+    coarse = [p for p in folds if p.index in rough]
+    decided = all(bool(p.converged) for p in coarse) and _merge_is_decided(folds, domega_ds, fold_merge, coarse_tol)
+    if coarse and not decided:
+        located = [record(p.index, "fold") if p.kind == "fold" and p.index in rough else p for p in located]
+        rough = set()
+    located = _merge_folds(located, domega_ds, fold_merge)
+    located = [record(p.index, "fold") if p.kind == "fold" and p.index in rough else p for p in located]
     label = np.zeros(opts.max_points, int)
     for pt in located:
         label[pt.index] = BIFURCATION_LABELS.index(pt.kind)
@@ -688,7 +754,11 @@ def continuation(
       RMS peak between the points to `omega_tol` in Ω ([`hypoidjax.Branch.bifurcations`][]).
     - `fold_merge`: consecutive located folds closer than this in Ω are one turning point (an
       odd cluster, kept at its extreme Ω) or none (an even cluster): the microscopic back-and-forth
-      that truncation error makes at impact corners. ``0`` keeps every fold.
+      that truncation error makes at impact corners. ``0`` keeps every fold. Folds within
+      ``2 fold_merge`` of a neighbouring fold are located to 1e-6 first, the merge is decided
+      on them when no Ω within that tolerance could change it, and the folds it keeps are
+      located again to `omega_tol` (the same points as locating every fold fully, for a third
+      of the iterations at the rotor's corner folds).
     - `throw`: raise if the branch did not end successfully (default: report `result`).
 
     **Returns:** a [`hypoidjax.Branch`][].
