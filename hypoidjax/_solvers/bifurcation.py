@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Complex, Float
 
+from .._fourier import basis
 from .floquet import default_floquet_steps, monodromy, system_multipliers
 
 
@@ -339,15 +340,38 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
     return u, mu, g, ok & bracketed & closed, k
 
 
+def point_fields(hb, u, mu, g, ok, coeffs, dof: int, xp=jnp) -> dict:
+    """The array fields of the `BifurcationPoint` at ``u = [x, Ω]`` whose DOFs' coefficients are
+    `coeffs` ``(2R+1, ndof)``, computed with `xp` (`jax.numpy` in a program, NumPy on the host)."""
+    c = coeffs[:, dof]
+    phase = np.linspace(0.0, 2 * np.pi, 4 * hb.n_samples, endpoint=False)
+    x = basis(phase, hb.n_harmonics) @ c
+    return dict(
+        omega=u[-1],
+        coeffs=coeffs,
+        unknowns=u[:-1],
+        multipliers=mu,
+        mean=c[0],
+        rms=xp.sqrt(0.5 * xp.sum(c[1:] ** 2)),
+        xmax=x.max(),
+        xmin=x.min(),
+        amplitude=0.5 * (x.max() - x.min()),
+        test=g,
+        converged=ok,
+    )
+
+
 @eqx.filter_jit
 def _locate_point(system, hb, u_a, u_b, kind, opts: _LocateOptions):
-    """`_locate`'s ``(u, multipliers, test, converged, iterations)`` and every DOF's coefficients
-    ``(2R+1, ndof)`` at the located point, in one program (the continuation's records need them,
-    and computing them eagerly cost more than the locating itself on the rotor)."""
+    """The located point's `BifurcationPoint` fields (`point_fields`) and the iterations, in one
+    program: the continuation's records need every DOF's coefficients, and computing them, or
+    even moving a dozen scalars to the device, eagerly cost more than the locating itself on
+    the rotor."""
     system = system.frozen()
     u, mu, g, ok, k = _locate(system, hb, u_a, u_b, kind, opts)
     shape = tuple(hb.unknown_shape(system))
-    return u, mu, g, ok, k, hb.full_coeffs(system, u[:-1].reshape(shape), u[-1])
+    coeffs = hb.full_coeffs(system, u[:-1].reshape(shape), u[-1])
+    return point_fields(hb, u, mu, g, ok, coeffs, opts.dof), k
 
 
 def locate_options(

@@ -42,6 +42,7 @@ from .bifurcation import (
     branch_tests,
     locate_options,
     n_multipliers,
+    point_fields,
     point_multipliers,
     tangent,
 )
@@ -431,26 +432,10 @@ def _statistics(system, hb, n, bufs, result, shape, opts: _Options) -> Branch:
 
 
 def _point_record(hb, kind, index, u, mu, g, ok, coeffs, dof) -> BifurcationPoint:
-    """The record of one point ``u = [x, Ω]`` whose DOFs' coefficients are `coeffs` (host arrays)."""
+    """The record of branch point ``u = [x, Ω]`` whose DOFs' coefficients are `coeffs` (host arrays)."""
     u, coeffs = np.asarray(u), np.asarray(coeffs)
-    c = coeffs[:, dof]
-    phase = np.linspace(0.0, 2 * np.pi, 4 * hb.n_samples, endpoint=False)
-    x = basis(phase, hb.n_harmonics) @ c
-    return BifurcationPoint(
-        kind=kind,
-        index=int(index),
-        omega=jnp.asarray(u[-1]),
-        coeffs=jnp.asarray(coeffs),
-        unknowns=jnp.asarray(u[:-1]),
-        multipliers=jnp.asarray(mu),
-        mean=jnp.asarray(c[0]),
-        rms=jnp.asarray(np.sqrt(0.5 * np.sum(c[1:] ** 2))),
-        xmax=jnp.asarray(x.max()),
-        xmin=jnp.asarray(x.min()),
-        amplitude=jnp.asarray(0.5 * (x.max() - x.min())),
-        test=jnp.asarray(g),
-        converged=jnp.asarray(bool(ok)),
-    )
+    host = point_fields(hb, u, np.asarray(mu), np.asarray(g, float), np.asarray(bool(ok)), coeffs, dof, xp=np)
+    return BifurcationPoint(kind=kind, index=int(index), **jax.device_put(host))
 
 
 #: Sign changes of the Neimark-Sacker test smaller than this on both sides are rounding noise
@@ -580,14 +565,14 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     coarse_opts = eqx.tree_at(lambda o: o.omega_tol, lopts, jnp.asarray(coarse_tol, float))
     fn = _locate_point if locate_fn is None else locate_fn
 
-    def locate(ua, ub, kind, options=lopts):
-        """``(u, multipliers, test, converged, coeffs)`` of the located point."""
-        ua, ub = jnp.asarray(ua), jnp.asarray(ub)
-        u_, mu, g, ok, _, coeffs = fn(system, hb, ua, ub, jnp.asarray(KINDS.index(kind)), options)
-        return u_, mu, g, ok, coeffs
+    def locate(a, b, kind, options=lopts) -> BifurcationPoint:
+        """The point located between branch points `a` and `b` (recorded at `b`)."""
+        ua, ub = jax.device_put((u[a], u[b]))
+        fields, _ = fn(system, hb, ua, ub, jnp.asarray(KINDS.index(kind)), options)
+        return BifurcationPoint(kind=kind, index=b, **fields)
 
     def record(i, kind, options=lopts):
-        return _point_record(hb, kind, i, *locate(u[i - 1], u[i], kind, options), opts.dof)
+        return locate(i - 1, i, kind, options)
 
     domega_ds = np.asarray(branch.domega_ds)[:n]
     brackets = _brackets(branch, opts.stability)
@@ -622,7 +607,7 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     # of the grid maximum and the located maxima on both sides of it.
     for a, b in ((k - 1, k), (k, k + 1)):
         if 0 <= a and b < n:
-            cand = _point_record(hb, "peak", b, *locate(u[a], u[b], "peak"), opts.dof)
+            cand = locate(a, b, "peak")
             if bool(cand.converged) and float(cand.rms) > float(peak.rms):
                 peak = cand
     return eqx.tree_at(
