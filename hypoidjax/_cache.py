@@ -261,7 +261,7 @@ def _private_hooks() -> bool:
     return hasattr(linalg, "initialize_lapack") and hasattr(compilation_cache, "_cache_used")
 
 
-_COMPILE_LOCK = threading.Lock()
+_FRESH = {"lock": threading.Lock(), "active": 0, "used": False}
 
 
 def _fresh_compile(lowered):
@@ -269,18 +269,24 @@ def _fresh_compile(lowered):
 
     jaxlib 0.10.2 re-serialises an executable read from the persistent cache into one that
     fails in another process (``Function broadcast_select_fusion.5 not found``): a stored
-    executable must come from a compile.
+    executable must come from a compile. The cache stays off while any such compile runs, so
+    two of them (the continuation loop and its locator) can compile at once in two threads.
     """
     from jax._src import compilation_cache
 
-    with _COMPILE_LOCK:
-        compilation_cache.is_cache_used(jax.devices()[0].client)  # settle the once-per-process check
-        used = compilation_cache._cache_used
-        compilation_cache._cache_used = False
-        try:
-            return lowered.compile()
-        finally:
-            compilation_cache._cache_used = used
+    with _FRESH["lock"]:
+        if _FRESH["active"] == 0:
+            compilation_cache.is_cache_used(jax.devices()[0].client)  # settle the once-per-process check
+            _FRESH["used"] = compilation_cache._cache_used
+            compilation_cache._cache_used = False
+        _FRESH["active"] += 1
+    try:
+        return lowered.compile()
+    finally:
+        with _FRESH["lock"]:
+            _FRESH["active"] -= 1
+            if _FRESH["active"] == 0:
+                compilation_cache._cache_used = _FRESH["used"]
 
 
 def _executable_blob(compiled) -> bytes | None:

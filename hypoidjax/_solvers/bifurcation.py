@@ -295,8 +295,9 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
         return jax.jvp(lambda uu: _rms(system, hb, uu, shape, opts.dof), (u,), (t,))[1]
 
     n_mu = n_multipliers(system)
-    ua, mua, ga, oka = evaluate(jnp.zeros(()))
-    ub, mub, gb, okb = evaluate(length)
+    # Both ends through one traced copy of `evaluate` (a scan over the two): the program holds
+    # one copy per call site, and a smaller program loads faster from the store.
+    (ua, ub), (mua, mub), (ga, gb), (oka, okb) = jax.lax.map(evaluate, jnp.stack([jnp.zeros(()), length]))
 
     def cond(c):
         k, sa, ga, wa, sb, gb, wb, *_ = c

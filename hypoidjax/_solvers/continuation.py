@@ -757,14 +757,16 @@ def timed_continuation(system: AbstractSystem, omega_min: float, omega_max: floa
     The compiled loop and the bifurcation locator are lowered and compiled ahead of time,
     then run once: nothing is solved twice. With the persistent cache
     ([`hypoidjax.enable_compilation_cache`][]) `compile_s` is the time to read the entries back.
-    The locator is compiled (or read back) in a thread while the loop runs; `compile_s` counts
-    it in full, so `compile_s + solve_s` can exceed the wall time by up to `overlap_s`.
+    The locator is compiled (or read back) in a thread while the loop runs (XLA releases the
+    GIL); `compile_s` counts it in full, so `compile_s + solve_s` exceeds the wall time by
+    `overlap_s`. (Compiling the two at once instead was slower on 2 cores: 17.8 s against 12.8 s
+    cold for the ch3 branch, 62 s against 33 s for the rotor.)
 
     **Arguments:** as [`hypoidjax.continuation`][].
 
     **Returns:** ``(branch, {"compile_s": ..., "solve_s": ..., "locate_s": ..., "overlap_s": ...})``;
     `solve_s` includes `locate_s` (locating the bifurcations after the loop); `overlap_s` is the
-    wall time during which the loop ran beside the locator's compile.
+    part of the locator's compile that ran beside the loop.
     """
     bound = inspect.signature(continuation).bind(system, omega_min, omega_max, **kwargs)
     bound.apply_defaults()
@@ -775,9 +777,9 @@ def timed_continuation(system: AbstractSystem, omega_min: float, omega_max: floa
 def _timed_locator(system, args, opts: _Options, omega_tol: float):
     """The compiled bifurcation locator for this branch and the seconds it took to get it.
 
-    `timed_continuation` calls it in a thread while the compiled loop runs: reading an
-    executable back from the persistent cache is a deserialisation in XLA (0.25-0.65 s on this
-    CPU for these programs) that releases the GIL, as does the loop.
+    `timed_continuation` calls it in a thread while the loop runs: compiling, and reading an
+    executable back from the store (a deserialisation in XLA, 0.3-1.3 s on this CPU for these
+    programs), release the GIL, as does the loop.
     """
     t0 = time.perf_counter()
     hb = args[1]
@@ -809,7 +811,8 @@ def _run(p: dict, times: dict | None) -> Branch:
         branch = _locate_all(system, branch, opts, finish["omega_tol"], finish["fold_merge"], locate_fn)
     if times is not None:
         t3 = time.perf_counter()
-        times.update(compile_s=t1 - t0 + locator_s, solve_s=t3 - t1 - (t2b - t2), locate_s=t3 - t2b, overlap_s=t2b - t1)
+        overlap = max(0.0, locator_s - (t2b - t2))  # the locator's time beside the loop's run
+        times.update(compile_s=t1 - t0 + locator_s, solve_s=t3 - t1 - (t2b - t2), locate_s=t3 - t2b, overlap_s=overlap)
     if finish["throw"]:
         branch = branch.result.error_if(branch, branch.result != RESULTS.successful)
     return branch

@@ -178,7 +178,7 @@ def run_frf(spec: str, out, *, given: dict | None = None, cache: dict | None = N
         "compile_seconds": timing["compile_s"],
         "solve_seconds": timing["solve_s"],
         "locate_seconds": timing.get("locate_s"),
-        # wall seconds during which the loop ran beside the locator's compile (counted in both)
+        # seconds of the locator's compile that ran beside the loop (counted in both)
         "overlap_seconds": timing.get("overlap_s"),
         "compilation_cache": cache_record(cache),
         "result": branch.result_message(),
