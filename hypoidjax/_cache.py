@@ -289,6 +289,14 @@ def _fresh_compile(lowered):
                 compilation_cache._cache_used = _FRESH["used"]
 
 
+def _storable(lowered) -> bool:
+    """Whether a lowered program can be stored: no host callbacks, no effects (see `_executable_blob`)."""
+    args = getattr(getattr(lowered, "_lowering", None), "compile_args", None)
+    if not isinstance(args, dict):
+        return True  # unknown: compile fresh, `_executable_blob` decides
+    return not any(args.get(k) for k in ("host_callbacks", "keepalive", "ordered_effects", "unordered_effects"))
+
+
 def _executable_blob(compiled) -> bytes | None:
     """The pickled XLA executable of `compiled` (of flat array arguments), or None when it
     cannot be reloaded in another process: host callbacks (an `eqx.error_if` in a component)
@@ -326,13 +334,17 @@ def _load_executable(blob: bytes):
     return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
 
 
-def compiled_program(fn, args: tuple, name: str):
+def compiled_program(fn, args: tuple, name: str, *, ahead: bool = True):
     """`fn` (an `eqx.filter_jit` function) compiled for `args`, through the program store when on.
 
     A stored program is the XLA executable itself, compiled for the arrays of `args`, pickled
     with the template of its output: a hit deserialises it and runs, with no trace, no lowering
     and no lookup in the persistent cache. Programs whose executables refer to this process
     (host callbacks) are compiled and not stored.
+
+    Where the store cannot serve (off, or arguments that cannot be keyed), `fn` is compiled
+    ahead of time for `args` (`ahead`, so that a caller can time the compile apart from the
+    run) or, with ``ahead=False``, returned as it is (its compiles cached in this process).
 
     **Returns:** ``(call, stored)``: `call(*args_like)` runs the compiled program on arguments of
     the same structure; `stored` is ``"hit"`` (read back, no trace), ``"written"``, or ``None``
@@ -346,7 +358,7 @@ def compiled_program(fn, args: tuple, name: str):
         return fn, None  # under a transformation (a vmap over systems): the jitted function itself
     key = _program_key(name, args) if _STATE["enabled"] and _private_hooks() else None
     if key is None:
-        return fn.lower(*args).compile(), None
+        return (fn.lower(*args).compile() if ahead else fn), None
     if key in _PROGRAMS:
         return _PROGRAMS[key], "hit"
     path = pathlib.Path(_STATE["path"]) / "programs" / f"{name}-{key}.xla"
@@ -364,7 +376,9 @@ def compiled_program(fn, args: tuple, name: str):
             box["template"] = jax.tree_util.tree_map(lambda x: _Slot() if eqx.is_array(x) else x, out)
             return [x for x in jax.tree_util.tree_leaves(out) if eqx.is_array(x)]
 
-        compiled = _fresh_compile(jax.jit(flat).lower(*leaves))
+        lowered = jax.jit(flat).lower(*leaves)
+        # a program that cannot be stored goes through JAX's persistent cache as usual
+        compiled = (_fresh_compile if _storable(lowered) else type(lowered).compile)(lowered)
         template, blob = box["template"], _executable_blob(compiled)
         stored = None
         if blob is not None:

@@ -94,9 +94,12 @@ def observable_statistics(
 
 def branch_statistics(system: AbstractSystem, branch, *, n_samples: int | None = None, observables=None) -> dict:
     """[`observable_statistics`][] at every valid point of a [`hypoidjax.Branch`][] (NumPy, length `n_points`)."""
+    from .._cache import compiled_program
+
     n = int(branch.n_points)
-    stats = _branch_stats(system, branch.hb, branch.coeffs[:n], branch.omega[:n], n_samples, observables)
-    return jax.tree.map(np.asarray, stats)
+    args = (system, branch.hb, branch.coeffs[:n], branch.omega[:n], n_samples, observables)
+    call, _ = compiled_program(_branch_stats, args, "statistics", ahead=False)  # a repeated CLI run reads it back
+    return jax.tree.map(np.asarray, call(*args))
 
 
 @eqx.filter_jit
