@@ -251,6 +251,35 @@ def _write_blob(path: pathlib.Path, blob: bytes) -> None:
     atomic_write(path, lambda f: f.write(blob), binary=True)
 
 
+#: The program store keeps at most this many bytes (``$HYPOIDJAX_PROGRAMS_MAX_MB`` overrides):
+#: every package version writes its own executables (1-11 MB each), so the least recently used
+#: are removed once it is full.
+PROGRAMS_MAX_BYTES = 1 << 30
+
+
+def _prune(folder: pathlib.Path, keep: pathlib.Path) -> None:
+    """Remove the least recently used entries of `folder` (by modification time, which a read
+    refreshes) until it holds at most 3/4 of its limit; `keep` (just written) stays."""
+    env = os.environ.get("HYPOIDJAX_PROGRAMS_MAX_MB")
+    limit = int(float(env) * (1 << 20)) if env else PROGRAMS_MAX_BYTES
+    try:
+        files = [(p.stat().st_mtime, p.stat().st_size, p) for p in folder.iterdir() if p.is_file()]
+    except OSError:
+        return
+    total = sum(size for _, size, _ in files)
+    if total <= limit:
+        return
+    for _, size, p in sorted(files, key=lambda f: f[0]):
+        if total <= 0.75 * limit:
+            break
+        if p != keep:
+            try:
+                p.unlink()
+                total -= size
+            except OSError:
+                pass
+
+
 def _private_hooks() -> bool:
     """Whether this jax has the two internals the executable store needs (see `compiled_program`)."""
     try:
@@ -366,6 +395,10 @@ def compiled_program(fn, args: tuple, name: str, *, ahead: bool = True):
         blob, template = pickle.loads(path.read_bytes())
         compiled = _load_executable(blob)
         stored = "hit"
+        try:
+            os.utime(path)  # recently used: the last to be pruned
+        except OSError:
+            pass
     except Exception:  # absent, truncated, from another jaxlib: compile it
         dyn, static = eqx.partition(args, eqx.is_array)
         leaves, treedef = jax.tree_util.tree_flatten(dyn)
@@ -385,6 +418,7 @@ def compiled_program(fn, args: tuple, name: str, *, ahead: bool = True):
             try:
                 _write_blob(path, pickle.dumps((blob, template), protocol=4))
                 stored = "written"
+                _prune(path.parent, path)
             except Exception:  # an unwritable cache or an unpicklable template: run it unstored
                 pass
 

@@ -202,3 +202,21 @@ def test_stored_value_reads_back_the_same_value_and_skips_what_it_cannot_key(tmp
     monkeypatch.setitem(_cache._STATE, "enabled", False)
     _cache.stored_value(build, (3,), "build", {"scale": 2.0})
     assert len(calls) == 5
+
+
+def test_the_program_store_prunes_its_least_recently_used_entries(tmp_path, monkeypatch):
+    """Past its limit the store removes the oldest entries (by use) down to 3/4 of it, never the
+    one just written."""
+    from hypoidjax import _cache
+
+    names = [f"p{i}.xla" for i in range(6)]
+    for i, name in enumerate(names):
+        (tmp_path / name).write_bytes(b"x" * 1000)
+        os.utime(tmp_path / name, (1000 + i, 1000 + i))
+    os.utime(tmp_path / "p0.xla", (2000, 2000))  # read recently: kept
+    monkeypatch.setenv("HYPOIDJAX_PROGRAMS_MAX_MB", str(4000 / (1 << 20)))
+    _cache._prune(tmp_path, tmp_path / "p1.xla")  # 6000 bytes > 4000: down to 3000
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p0.xla", "p1.xla", "p5.xla"]
+    monkeypatch.setenv("HYPOIDJAX_PROGRAMS_MAX_MB", "1")
+    _cache._prune(tmp_path, tmp_path / "p1.xla")  # under the limit: nothing removed
+    assert len(list(tmp_path.iterdir())) == 3
