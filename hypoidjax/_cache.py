@@ -298,8 +298,8 @@ def _fresh_compile(lowered):
 
     jaxlib 0.10.2 re-serialises an executable read from the persistent cache into one that
     fails in another process (``Function broadcast_select_fusion.5 not found``): a stored
-    executable must come from a compile. The cache stays off while any such compile runs, so
-    two of them (the continuation loop and its locator) can compile at once in two threads.
+    executable must come from a compile. The cache stays off while any such compile runs (a
+    count, so that compiles in two threads do not switch it back on under each other).
     """
     from jax._src import compilation_cache
 
@@ -410,9 +410,12 @@ def compiled_program(fn, args: tuple, name: str, *, ahead: bool = True):
             return [x for x in jax.tree_util.tree_leaves(out) if eqx.is_array(x)]
 
         lowered = jax.jit(flat).lower(*leaves)
-        # a program that cannot be stored goes through JAX's persistent cache as usual
-        compiled = (_fresh_compile if _storable(lowered) else type(lowered).compile)(lowered)
-        template, blob = box["template"], _executable_blob(compiled)
+        if _storable(lowered):
+            compiled = _fresh_compile(lowered)
+            blob = _executable_blob(compiled)
+        else:  # a program that cannot be stored goes through JAX's persistent cache as usual
+            compiled, blob = lowered.compile(), None
+        template = box["template"]
         stored = None
         if blob is not None:
             try:

@@ -571,9 +571,6 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
         fields, _ = fn(system, hb, ua, ub, jnp.asarray(KINDS.index(kind)), options)
         return BifurcationPoint(kind=kind, index=b, **fields)
 
-    def record(i, kind, options=lopts):
-        return locate(i - 1, i, kind, options)
-
     domega_ds = np.asarray(branch.domega_ds)[:n]
     brackets = _brackets(branch, opts.stability)
     # Folds that may merge (the back-and-forth at impact corners: 22 of the light rotor's 26
@@ -583,18 +580,21 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     rough = _fold_neighbours(brackets, omega, fold_merge) if fold_merge > 0 and coarse_tol > omega_tol else set()
     located = []
     for i, kind in brackets:
-        pt = record(i, kind, coarse_opts if i in rough and kind == "fold" else lopts)
+        pt = locate(i - 1, i, kind, coarse_opts if i in rough and kind == "fold" else lopts)
         if kind == "neimark-sacker" and not _is_neimark_sacker(pt.multipliers):
             continue
         located.append(pt)
+
+    def refine(points):  # the coarse folds among `points` located again to omega_tol
+        return [locate(p.index - 1, p.index, "fold") if p.kind == "fold" and p.index in rough else p for p in points]
+
     folds = [p for p in located if p.kind == "fold"]
     coarse = [p for p in folds if p.index in rough]
     decided = all(bool(p.converged) for p in coarse) and _merge_is_decided(folds, domega_ds, fold_merge, coarse_tol)
-    if coarse and not decided:
-        located = [record(p.index, "fold") if p.kind == "fold" and p.index in rough else p for p in located]
-        rough = set()
-    located = _merge_folds(located, domega_ds, fold_merge)
-    located = [record(p.index, "fold") if p.kind == "fold" and p.index in rough else p for p in located]
+    if coarse and decided:
+        located = refine(_merge_folds(located, domega_ds, fold_merge))
+    else:
+        located = _merge_folds(refine(located), domega_ds, fold_merge)
     label = np.zeros(opts.max_points, int)
     for pt in located:
         label[pt.index] = BIFURCATION_LABELS.index(pt.kind)
