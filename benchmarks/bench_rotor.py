@@ -6,9 +6,11 @@
   and run) and warm (best of the repeats).
 - **(a) pair**: the 1-DOF ch3 baseline pair's branch (Ω 0.2-2.5) with stability at the same R.
 - **(b) full**: the uncondensed 14-DOF harmonic balance (`HarmonicBalance`, all 14 DOFs'
-  harmonics) on the first `--full-points` points of the same branch, against the condensed
-  solver on the same first points (the same step control from the same start gives the same
-  points); the ratio is per point, warm.
+  harmonics) on the first `--full-points` points of its branch, against the condensed solver
+  on its first points, warm. The two step sequences differ: the arclength and the relative
+  change that control the step are measured in different unknowns (every DOF's harmonics
+  against the mesh coordinates'), so the points are not the same (their Ω differ by up to
+  the printed value) and the ratio compares the cost of the same number of points.
 - **(c) NI**: `steady_state` (Dopri8, rtol = atol = 1e-10, `--ni-transient` transient +
   10 recorded mesh periods) at `--ni-points` frequencies of the branch, warm, scaled to the
   branch's number of points.
@@ -96,7 +98,7 @@ def main():
     print(
         f"(b) full 14-DOF HBM, first {k} points: warm {full_warm:.3f} s vs condensed {cond_warm_k:.3f} s "
         f"-> condensed {full_warm / cond_warm_k:.1f}x faster (cold {full_cold:.1f} s vs {cond_k_cold:.1f} s; "
-        f"max |ΔΩ| of the points {same:.1e})"
+        f"the points' Ω differ by up to {same:.1e}: different step sequences)"
     )
     plain = dict(stability=False, locate=False)
     full_hbm = best(lambda: branch(full, k, **plain)().omega, args.repeats + 1)

@@ -353,7 +353,7 @@ def test_a_switch_grazing_inside_one_grid_step_is_found_twice():
     sys = _Grazing(float(np.cos(0.3 * h * w)))
     hb = hj.HarmonicBalance(1)
     coeffs = jnp.asarray([[0.0], [np.cos(w * t_star)], [np.sin(w * t_star)]])
-    tc, k, valid, _, overflow = _all_switch_crossings(sys, hb, coeffs, w, jnp.arange(n) * h, h)
+    tc, k, valid, _, overflow = _all_switch_crossings(sys, hb, coeffs, w, n)
     assert int(jnp.sum(valid)) == 2 and not bool(overflow)
     np.testing.assert_allclose(np.asarray(tc[:2]), [t_star - 0.3 * h, t_star + 0.3 * h], rtol=0, atol=1e-12)
     assert np.all(np.asarray(k[:2]) == 0)
@@ -361,3 +361,41 @@ def test_a_switch_grazing_inside_one_grid_step_is_found_twice():
     a = np.array([[0.0, 1.0], [-1.0, -0.1]])
     mono = hj.monodromy(sys, hb, coeffs, w, n)
     np.testing.assert_allclose(np.asarray(mono), scipy.linalg.expm(a * 2 * np.pi / w), rtol=0, atol=1e-13)
+
+
+class _Jumping(_Grazing):
+    """`_Grazing` with extra damping `d` where ``q > c``: the vector field jumps at both crossings."""
+
+    d: float
+    piecewise_constant: bool
+
+    def force(self, t, q, v, omega):
+        return -q - 0.1 * v - self.d * v * (q[0] > self.c)
+
+    def jacobian_piecewise_constant(self):
+        return self.piecewise_constant
+
+
+@pytest.mark.parametrize("piecewise_constant", [True, False])
+def test_two_jumps_inside_one_grid_step_get_their_saltations(piecewise_constant):
+    """Both crossings of one grid step, each with its saltation, on the exact path and on the
+    stepped Magnus path (the Jacobian is constant between the switches, so the Magnus steps are
+    exact): ``exp(A₀(T - t₂)) S₂ exp(A₁(t₂ - t₁)) S₁ exp(A₀ t₁)`` with
+    ``S = I ∓ d e₂e₁ᵀ`` (``Δf = ∓ d v e₂`` over ``∇g·f = v``)."""
+    import scipy.linalg
+
+    n, w, d = 16, 1.0, 0.5
+    h = 2 * np.pi / w / n
+    t_star = 0.5 * h
+    sys = _Jumping(float(np.cos(0.3 * h * w)), d, piecewise_constant)
+    hb = hj.HarmonicBalance(1)
+    coeffs = jnp.asarray([[0.0], [np.cos(w * t_star)], [np.sin(w * t_star)]])
+    t1, t2, period = t_star - 0.3 * h, t_star + 0.3 * h, 2 * np.pi / w
+    a0 = np.array([[0.0, 1.0], [-1.0, -0.1]])
+    a1 = a0 - np.array([[0.0, 0.0], [0.0, d]])
+    enter, leave = np.array([[1.0, 0.0], [-d, 1.0]]), np.array([[1.0, 0.0], [d, 1.0]])
+    exact = (
+        scipy.linalg.expm(a0 * (period - t2)) @ leave @ scipy.linalg.expm(a1 * (t2 - t1)) @ enter
+    ) @ scipy.linalg.expm(a0 * t1)
+    mono = np.asarray(hj.monodromy(sys, hb, coeffs, w, n))
+    np.testing.assert_allclose(mono, exact, rtol=0, atol=1e-12)

@@ -14,7 +14,7 @@ sampling then converges at second order in the number of steps (checked in the t
 !!! note
     The text samples the variational equation on a uniform grid and drops the jumps of the
     vector field at the side switches. Here a system may declare `switch_functions(t, q, omega)`
-    (zero where the vector field kinks or jumps); the monodromy then splits each step at the
+    (zero where the vector field kinks or jumps); the monodromy then cuts the steps at every
     crossing and applies the saltation matrix, which makes it exact to the Magnus order for
     piecewise-smooth systems (checked against finite differences of the exact flow map in
     ``studies/ch3_switch_points.py`` and the tests).
@@ -222,29 +222,35 @@ def _collocation_factors(vm, spec: _LowRank, hb, coeffs, omega, t0, h, weights=N
 def _structured_monodromy(vm, hb, coeffs, omega, n_steps):
     """`monodromy` for a system with a `structure()`: exponential collocation in A₀'s eigenbasis.
 
-    Same steps, switch splitting and saltation as the general path, but each propagator is
-    ``diag(e^{λh}) + L R`` of rank ``2 ma`` (``ma`` = reduced coordinates + rigid modes) and
-    the monodromy is accumulated by low-rank updates, ``O(n² ma)`` per step instead of the
-    ``O(n³)`` exponentials and products of dense ``2n x 2n`` matrices.
+    The same intervals and saltations as the general path (`_switch_intervals`), but each
+    propagator is ``diag(e^{λh}) + L R`` of rank ``2 ma`` (``ma`` = reduced coordinates + rigid
+    modes) and the monodromy is accumulated by low-rank updates, ``O(n² ma)`` per interval
+    instead of the ``O(n³)`` exponentials and products of dense ``2n x 2n`` matrices.
     """
     spec = _low_rank(vm)
     period = hb.period(omega)
     h = period / n_steps
-    t0 = jnp.arange(n_steps) * h
-    nswitch = n_switches(vm)
-    if nswitch == 0:
+    if n_switches(vm) == 0:
+        t0 = jnp.arange(n_steps) * h
         return _accumulate(spec, _collocation_factors(vm, spec, hb, coeffs, omega, t0, jnp.full(n_steps, h)))
 
-    theta, k, has, g0 = _switch_fractions(vm, hb, coeffs, omega, t0, h)
-    ha, hb_ = theta * h, (1 - theta) * h
-    w1, w2 = _split_weights(spec.lam, ha, hb_, has, h)
-    f1 = _collocation_factors(vm, spec, hb, coeffs, omega, t0, ha, w1)
-    f2 = _collocation_factors(vm, spec, hb, coeffs, omega, t0 + ha, hb_, w2)
-    df, ry = _saltation_rank_one(vm, hb, coeffs, omega, t0 + ha, k, has, _own(g0, k))
-    sl = (spec.xinv @ df.T.astype(spec.x.dtype)).T  # (k, 2n): X⁻¹ Δf / denominator
-    sr = ry.astype(spec.x.dtype) @ spec.x  # (k, 2n): ∇gᵀ X
+    def propagate(start, width, standard, saltation):
+        if saltation is None:  # uniform half-steps: one set of weights
+            weights = jax.tree.map(
+                lambda w: jnp.broadcast_to(w, (width.shape[0], *w.shape)), _stage_weights(0.5 * h * spec.lam)
+            )
+        else:
+            weights = _interval_weights(spec.lam, width, standard, 0.5 * h, 2 * _crossing_cap(n_steps))
+        factors = _collocation_factors(vm, spec, hb, coeffs, omega, start, width, weights)
+        if saltation is not None:
+            a, b = saltation
+            sl = (spec.xinv @ a.T.astype(spec.x.dtype)).T  # (k, 2n): X⁻¹ Δf / denominator
+            sr = b.astype(spec.x.dtype) @ spec.x  # (k, 2n): ∇gᵀ X
+            factors = _fold_saltation(*factors, sl, sr)
+        # Two intervals per scan step: half the sequential steps.
+        return _accumulate(spec, _two_by_two(factors))
 
-    return _accumulate(spec, _compose_step(f1, f2, sl, sr))
+    return _stepped(vm, hb, coeffs, omega, n_steps, propagate)
 
 
 def _accumulate(spec: _LowRank, factors):
@@ -258,50 +264,36 @@ def _accumulate(spec: _LowRank, factors):
     return jnp.real(spec.x @ acc @ spec.xinv)
 
 
-def _split_weights(lam, ha, hb_, has, h):
-    """`_stage_weights` of both parts of every step, computed only where they differ.
-
-    Steps without a switch crossing are split in the middle and share the weights of ``λh/2``;
-    those of the (at most ``n/4``) steps with a crossing are computed and scattered in. If more
-    steps cross, every step's weights are computed (an XLA conditional: one branch runs).
-    """
-    n = has.shape[0]
-    cap = max(1, n // 4)
-
-    def every(_):
-        return _stage_weights(ha[:, None] * lam[None]), _stage_weights(hb_[:, None] * lam[None])
-
-    def compact(_):
-        idx = jnp.nonzero(has, size=cap, fill_value=n)[0]
-        safe = jnp.minimum(idx, n - 1)
-        z = jnp.concatenate([ha[safe], hb_[safe]])[:, None] * lam[None]
-        wk = _stage_weights(z)
-        half = _stage_weights(0.5 * h * lam)
-
-        def place(base, part):
-            return jnp.broadcast_to(base, (n, *base.shape)).at[idx].set(part, mode="drop")
-
-        w1 = jax.tree.map(lambda b, p: place(b, p[:cap]), half, wk)
-        w2 = jax.tree.map(lambda b, p: place(b, p[cap:]), half, wk)
-        return w1, w2
-
-    return jax.lax.cond(jnp.sum(has) > cap, every, compact, None)
+def _fold_saltation(d, l, r, a, b):
+    """``(I + a bᵀ)(D + L R) = D + [L + a (bᵀL), a] [R; (b D)ᵀ]`` for arrays of intervals."""
+    bl = jnp.einsum("kj,kjr->kr", b, l)
+    left = jnp.concatenate([l + a[:, :, None] * bl[:, None, :], a[:, :, None]], axis=2)
+    return d, left, jnp.concatenate([r, (b * d)[:, None, :]], axis=1)
 
 
-def _compose_step(f1, f2, a, b):
-    """``(D₂ + L₂R₂)(I + a bᵀ)(D₁ + L₁R₁) = D₂D₁ + L R`` for arrays of steps (rank ``r₁ + r₂ + 1``).
+def _two_by_two(f):
+    """Products of consecutive factors ``(D₂ + L₂R₂)(D₁ + L₁R₁) = D₂D₁ + [D₂L₁ + L₂(R₂L₁), L₂] [R₁; R₂D₁]``
+    (an odd count gets an identity factor appended)."""
+    d, l, r = f
+    if d.shape[0] % 2:
+        d, l, r = (
+            jnp.concatenate([d, jnp.ones_like(d[:1])]),
+            jnp.concatenate([l, 0 * l[:1]]),
+            jnp.concatenate([r, 0 * r[:1]]),
+        )
+    d1, l1, r1, d2, l2, r2 = d[0::2], l[0::2], r[0::2], d[1::2], l[1::2], r[1::2]
+    left = jnp.concatenate([d2[:, :, None] * l1 + l2 @ (r2 @ l1), l2], axis=2)
+    return d2 * d1, left, jnp.concatenate([r1, r2 * d1[:, None, :]], axis=1)
 
-    With ``a' = D₂a + L₂(R₂a)`` (the saltation folded into the second part):
-    ``L = [D₂L₁ + L₂(R₂L₁) + a'(bᵀL₁), L₂, a']`` and ``R = [R₁; R₂D₁; bᵀD₁]``.
-    """
-    d1, l1, r1 = f1
-    d2, l2, r2 = f2
-    a2 = d2 * a + jnp.einsum("kij,kj->ki", l2, jnp.einsum("kij,kj->ki", r2, a))
-    bl1 = jnp.einsum("kj,kjr->kr", b, l1)
-    first = d2[:, :, None] * l1 + l2 @ (r2 @ l1) + a2[:, :, None] * bl1[:, None, :]
-    left = jnp.concatenate([first, l2, a2[:, :, None]], axis=2)
-    right = jnp.concatenate([r1, r2 * d1[:, None, :], (b * d1)[:, None, :]], axis=1)
-    return d2 * d1, left, right
+
+def _interval_weights(lam, width, standard, half, few):
+    """`_stage_weights` of every interval: one set for the full half-steps (`standard`, of
+    width `half`), broadcast; those of the others (at most `few`) computed and scattered in."""
+    n = width.shape[0]
+    idx = jnp.nonzero(~standard, size=few, fill_value=n)[0]
+    part = _stage_weights(width[jnp.minimum(idx, n - 1)][:, None] * lam[None])
+    base = _stage_weights(half * lam)
+    return jax.tree.map(lambda b, p: jnp.broadcast_to(b, (n, *b.shape)).at[idx].set(p, mode="drop"), base, part)
 
 
 def n_switches(system) -> int:
@@ -310,39 +302,59 @@ def n_switches(system) -> int:
     return jax.eval_shape(system.switch_functions, zero, jnp.zeros(system.ndof), zero).shape[0]
 
 
-def _switch_fractions(vm, hb, coeffs, omega, t0, h):
-    """First switch crossing in each step ``[t0, t0 + h]``: fraction θ, which switch, whether any.
+def _crossing_cap(n_steps: int) -> int:
+    """Switch crossings per period that the stepped paths resolve: ``max(8, n_steps / 4)``."""
+    return min(n_steps, max(8, n_steps // 4))
 
-    Located by a sign change at the step ends and three Newton steps on the harmonic
-    solution; steps without a crossing get θ = 1/2 (split in the middle, no saltation).
-    Also returns the switch values at the step starts ``(k, s)``.
+
+def _stepped(vm, hb, coeffs, omega, n_steps, propagate):
+    """`propagate(start, width, standard, a, b)` over the intervals of one period (below).
+
+    A period without a switch crossing (say a rotor that never loses contact) is the
+    ``2 n_steps`` half-steps alone; a period with crossings is cut at them too
+    (`_switch_intervals`). An XLA conditional: one branch runs. NaN where the period has more
+    crossings than `_crossing_cap` (not resolved).
     """
-    gfun = lambda t, q: vm.switch_functions(t, q, omega)
-    n_steps = t0.shape[0]
-    t_nodes = jnp.arange(n_steps + 1) * h
-    q_nodes, _ = _state(hb, coeffs, omega, t_nodes)
-    gv = jax.vmap(gfun)(t_nodes, q_nodes)  # (n+1, nswitch)
-    g0, g1 = gv[:-1], gv[1:]
-    crosses = jnp.sign(g0) != jnp.sign(g1)
-    frac = jnp.where(crosses, g0 / jnp.where(crosses, g0 - g1, 1.0), 2.0)
-    k = jnp.argmin(frac, axis=1)
-    theta = _own(frac, k)
-    has = theta <= 1.0
-    theta = jnp.where(has, theta, 0.5)
+    crossings = _all_switch_crossings(vm, hb, coeffs, omega, n_steps)
+    h = hb.period(omega) / n_steps
+    overflow = crossings[4] | (jnp.sum(crossings[2]) > _crossing_cap(n_steps))
 
-    def along(tc):  # the switch functions on the harmonic solution, as functions of time
-        return jax.vmap(gfun)(tc, _state(hb, coeffs, omega, tc)[0])
+    def smooth():
+        n2 = 2 * n_steps
+        return propagate(jnp.arange(n2) * (0.5 * h), jnp.full(n2, 0.5 * h), jnp.ones(n2, bool), None)
 
-    def refine(theta, _):
-        tc = t0 + theta * h
-        g, dgdt = jax.jvp(along, (tc,), (jnp.ones_like(tc),))
-        gk = _own(g, k)
-        dg = _own(dgdt, k) * h
-        step = jnp.where(has & (jnp.abs(dg) > 0), gk / jnp.where(jnp.abs(dg) > 0, dg, 1.0), 0.0)
-        return jnp.clip(theta - step, 0.0, 1.0), None
+    def switched():
+        return propagate(*_switch_intervals(vm, hb, coeffs, omega, n_steps, crossings))
 
-    theta, _ = jax.lax.scan(refine, theta, None, length=3)
-    return theta, k, has, g0
+    out = jax.lax.cond(jnp.any(crossings[2]), switched, smooth)
+    return jnp.where(overflow, jnp.nan, out)
+
+
+def _switch_intervals(vm, hb, coeffs, omega, n_steps, crossings):
+    """The period cut at every half-step node and at every switch crossing, in time order.
+
+    The ``2 n_steps`` half-steps of width ``h/2`` (``h = T / n_steps``) merged with the crossing
+    times of `_all_switch_crossings` (all of them, also two in one step, as at grazing),
+    padded at ``T``: ``2 n_steps + cap`` intervals with ``cap = _crossing_cap(n_steps)``.
+    `crossings`: the result of `_all_switch_crossings`. Returns ``(start, width, standard,
+    (a, b))``: `standard` where both ends are grid nodes (width exactly ``h/2``); ``(a, b)`` the
+    rank-one saltation ``I + a bᵀ`` at each interval's end (zero where the end is not a
+    crossing, and at kinks).
+    """
+    period = hb.period(omega)
+    h = period / n_steps
+    cap = _crossing_cap(n_steps)
+    tc, k, valid, g0 = (x[:cap] for x in crossings[:4])
+    ngrid = 2 * n_steps + 1
+    nodes = jnp.concatenate([jnp.arange(ngrid) * (0.5 * h), jnp.where(valid, tc, period)])
+    order = jnp.argsort(nodes, stable=True)  # a grid node before a crossing at the same time
+    t, on_grid = nodes[order], order < ngrid
+    standard = on_grid[:-1] & on_grid[1:]
+    width = jnp.where(standard, 0.5 * h, t[1:] - t[:-1])
+    a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0), k, valid, g0)
+    ends = jnp.argsort(order)[ngrid:] - 1  # the interval that ends at each crossing
+    zeros = jnp.zeros((ngrid - 1 + cap, a.shape[1]))
+    return t[:-1], width, standard, (zeros.at[ends].set(a), zeros.at[ends].set(b))
 
 
 def _own(values, k):
@@ -399,19 +411,22 @@ def _dense_monodromy(vm, hb, coeffs, omega, n_steps):
     if n_switches(vm) == 0:
         props = expm_batch(_magnus4(vm, t0, jnp.full(n_steps, h), coeffs, hb, omega))
         return _ordered_product(props)
-    theta, k, has, g0 = _switch_fractions(vm, hb, coeffs, omega, t0, h)
-    ha, hb_ = theta * h, (1 - theta) * h
-    p1 = expm_batch(_magnus4(vm, t0, ha, coeffs, hb, omega))
-    p2 = expm_batch(_magnus4(vm, t0 + ha, hb_, coeffs, hb, omega))
-    a, b = _saltation_rank_one(vm, hb, coeffs, omega, t0 + ha, k, has, _own(g0, k))
-    salt = jnp.eye(a.shape[-1]) + a[:, :, None] * b[:, None, :]
-    return _ordered_product(p2 @ salt @ p1)
+
+    def propagate(start, width, standard, saltation):
+        del standard
+        props = expm_batch(_magnus4(vm, start, width, coeffs, hb, omega))
+        if saltation is not None:
+            a, b = saltation
+            props = props + a[:, :, None] * (b[:, None, :] @ props)  # (I + a bᵀ) P
+        return _ordered_product(props)
+
+    return _stepped(vm, hb, coeffs, omega, n_steps, propagate)
 
 
-def _all_switch_crossings(vm, hb, coeffs, omega, t0, h):
+def _all_switch_crossings(vm, hb, coeffs, omega, n_steps: int):
     """Every sign change of every switch function over the period, in time order.
 
-    The grid ``t0`` (steps of `h`) gets one more node inside each step: where a switch
+    The grid of `n_steps` steps ``h = T / n_steps`` gets one more node inside each step: where a switch
     function has an extremum there (from the Hermite cubic through its values and rates at the
     step's ends) that may reach the other side of zero, else the middle. A switch that grazes
     within a step, leaving and re-entering between two grid nodes (as at the onset of contact
@@ -421,13 +436,18 @@ def _all_switch_crossings(vm, hb, coeffs, omega, t0, h):
     sub-step's start (the side it leaves) — and whether more crossings than that were found.
     """
     gfun = lambda t, q: vm.switch_functions(t, q, omega)
-    n_steps = t0.shape[0]
+    h = hb.period(omega) / n_steps
+    t0 = jnp.arange(n_steps) * h
 
     def along(tt):  # every switch function on the harmonic solution at the instants tt
         return jax.vmap(gfun)(tt, _state(hb, coeffs, omega, tt)[0])
 
+    # The grid nodes are at the phases 2π j / n_steps: a constant basis (no trigonometry).
     t_nodes = jnp.arange(n_steps + 1) * h
-    gv, dgv = jax.jvp(along, (t_nodes,), (jnp.ones_like(t_nodes),))  # (n+1, s)
+    e = basis(2 * np.pi * np.arange(n_steps + 1) / n_steps, hb.n_harmonics)
+    q_nodes = e @ coeffs
+    v_nodes = hb.fundamental(omega) * (e @ (derivative_matrix(hb.n_harmonics) @ coeffs))
+    gv, dgv = jax.vmap(lambda t, q, v: jax.jvp(gfun, (t, q), (jnp.ones_like(t), v)))(t_nodes, q_nodes, v_nodes)
     p0, p1, m0, m1 = gv[:-1], gv[1:], dgv[:-1] * h, dgv[1:] * h
     # Extremum of the cubic at the zero of its (linearly interpolated) rate; its value there.
     turns = m0 * m1 < 0
@@ -487,7 +507,6 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
     crosses twice within one grid step.
     """
     period = hb.period(omega)
-    h = period / n_steps
     n = vm.ndof
     minv = jnp.linalg.inv(vm.mass_matrix())  # once, not in every interval of the loop below
 
@@ -499,7 +518,7 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
 
     if n_switches(vm) == 0:
         return propagator(jnp.zeros(()), period)
-    tc, k, valid, g0, overflow = _all_switch_crossings(vm, hb, coeffs, omega, jnp.arange(n_steps) * h, h)
+    tc, k, valid, g0, overflow = _all_switch_crossings(vm, hb, coeffs, omega, n_steps)
     m = jnp.sum(valid)
     last = tc.shape[0] - 1
     zeros = jnp.zeros((tc.shape[0], 2 * n))
@@ -526,11 +545,12 @@ def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_step
     """Monodromy matrix ``(2 ndof, 2 ndof)`` over the period ``2πν/Ω`` of the solution `coeffs`.
 
     For a system without switch functions: `n_steps` fourth-order steps. With switch
-    functions (kinks and jumps of the vector field, e.g. contact and side changes): each step
-    is split at the first switch crossing inside it (located by Newton on the harmonic
-    solution), each part is a step of a smooth field, and the saltation matrix
-    ``S = I + (f⁺ - f⁻) ∇gᵀ / (∇g · f⁻)`` is applied at the crossing; it is the identity at
-    kinks, where the field is continuous. The variational equation is that of
+    functions (kinks and jumps of the vector field, e.g. contact and side changes): the
+    ``2 n_steps`` half-steps are cut at every switch crossing of the period (located by Newton
+    on the harmonic solution, also two crossings in one step, as at grazing), each piece is a
+    step of a smooth field, and the saltation matrix ``S = I + (f⁺ - f⁻) ∇gᵀ / (∇g · f⁻)`` is
+    applied at each crossing; it is the identity at kinks, where the field is continuous. A
+    period with more than ``max(8, n_steps / 4)`` crossings is not resolved: NaN. The variational equation is that of
     ``system.variational_model()`` (the sharp-switch model for a blended one).
 
     Systems whose Jacobian is constant between switches (`jacobian_piecewise_constant()`: a
