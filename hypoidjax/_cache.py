@@ -510,3 +510,29 @@ def stored(fn):
         return stored_value(fn, args, None, kwargs)
 
     return wrapper
+
+
+_SHAPES: dict = {}
+
+
+def eval_shape_memo(fn, *args):
+    """`equinox.filter_eval_shape` of ``fn(*args)``, memoised in this process.
+
+    An abstract evaluation sees only the arguments' tree structure (static fields included),
+    the shapes and dtypes of their arrays and the values of their other leaves, so those are
+    the key, with `fn` (a module-level function: a new lambda per call is a new key). Tracing
+    the rotor's linear structure to learn its size took 0.1-0.2 s on every continuation call.
+    Arguments whose static parts cannot be hashed are evaluated every time.
+    """
+    import equinox as eqx
+
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    parts = tuple(("a", x.shape, str(x.dtype)) if eqx.is_array(x) else ("v", x) for x in leaves)
+    try:
+        key = (fn, treedef, parts)
+        hash(key)
+    except TypeError:
+        return eqx.filter_eval_shape(fn, *args)
+    if key not in _SHAPES:
+        _SHAPES[key] = eqx.filter_eval_shape(fn, *args)
+    return _SHAPES[key]

@@ -220,3 +220,30 @@ def test_the_program_store_prunes_its_least_recently_used_entries(tmp_path, monk
     monkeypatch.setenv("HYPOIDJAX_PROGRAMS_MAX_MB", "1")
     _cache._prune(tmp_path, tmp_path / "p1.xla")  # under the limit: nothing removed
     assert len(list(tmp_path.iterdir())) == 3
+
+
+def _doubled_mean(s):
+    return jnp.concatenate([s.coeffs, s.coeffs])
+
+
+def test_eval_shape_memo_keys_on_the_layout_not_the_values(monkeypatch):
+    """The memoised abstract evaluation runs once per layout (tree, array shapes, other leaves):
+    other values of the same layout reuse it, another shape does not, and an unhashable static
+    part is evaluated every time."""
+    from hypoidjax import _cache
+
+    monkeypatch.setattr(_cache, "_SHAPES", {})
+    calls = []
+
+    def counted(s):
+        calls.append(1)
+        return _doubled_mean(s)
+
+    a = _cache.eval_shape_memo(counted, hj.FourierSeries(jnp.asarray([1.0, 0.1, 0.0])))
+    b = _cache.eval_shape_memo(counted, hj.FourierSeries(jnp.asarray([5.0, 0.0, 0.2])))
+    c = _cache.eval_shape_memo(counted, hj.FourierSeries(jnp.asarray([1.0, 0.1, 0.0, 0.3, 0.0])))
+    assert (a.shape, b.shape, c.shape) == ((6,), (6,), (10,)) and len(calls) == 2
+    with_static = lambda s, _: counted(s)  # noqa: E731
+    for static in (3, 3, {3}, {3}):  # a set cannot be hashed: no key
+        _cache.eval_shape_memo(with_static, hj.FourierSeries(jnp.ones(3)), static)
+    assert len(calls) == 5

@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import _linalg
+from .._cache import eval_shape_memo
 from .._fourier import derivative_matrix
 from .._spectral import _gram_schmidt, harmonic_compliance
 from .._system import AbstractSystem
@@ -104,6 +105,11 @@ def _from_blocks(c0, cr):
     rest = c0.shape[1:]
     cs = cr.reshape(cr.shape[0], 2, p, *rest).reshape(-1, p, *rest)
     return jnp.concatenate([c0[None], cs], axis=0)
+
+
+def _structure_basis(system):
+    """The reduction basis ``B`` of `system`'s linear structure (for its shape)."""
+    return CondensedHarmonicBalance._structure(system).basis
 
 
 class CondensedHarmonicBalance(eqx.Module):
@@ -275,9 +281,9 @@ class CondensedHarmonicBalance(eqx.Module):
     def unknown_shape(self, system: AbstractSystem) -> tuple[int, int]:
         """``(2R+1, m)``: the condensed coordinates' harmonics."""
         # Shapes only: an abstract evaluation traces the structure but computes nothing (built
-        # eagerly, the rotor's structure is 1.4 s of small compiles in a new process).
-        basis = eqx.filter_eval_shape(lambda s: self._structure(s).basis, system)
-        return (self.ncoeff, basis.shape[1])
+        # eagerly, the rotor's structure is 1.4 s of small compiles in a new process), once
+        # per system layout.
+        return (self.ncoeff, eval_shape_memo(_structure_basis, system).shape[1])
 
     def full_coeffs(self, system: AbstractSystem, x, omega):
         """Every DOF's coefficients ``(2R+1, ndof)``: ``Q = H (B G(Z) + F_e)``."""
