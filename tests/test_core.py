@@ -376,18 +376,27 @@ class _Jumping(_Grazing):
         return self.piecewise_constant
 
 
+class _JumpingTwice(_Jumping):
+    """`_Jumping` declaring its switch twice: two switch functions that vanish together."""
+
+    def switch_functions(self, t, q, omega):
+        return jnp.stack([q[0] - self.c, q[0] - self.c])
+
+
+@pytest.mark.parametrize("declared_twice", [False, True])
 @pytest.mark.parametrize("piecewise_constant", [True, False])
-def test_two_jumps_inside_one_grid_step_get_their_saltations(piecewise_constant):
+def test_two_jumps_inside_one_grid_step_get_their_saltations(piecewise_constant, declared_twice):
     """Both crossings of one grid step, each with its saltation, on the exact path and on the
     stepped Magnus path (the Jacobian is constant between the switches, so the Magnus steps are
     exact): ``exp(A₀(T - t₂)) S₂ exp(A₁(t₂ - t₁)) S₁ exp(A₀ t₁)`` with
-    ``S = I ∓ d e₂e₁ᵀ`` (``Δf = ∓ d v e₂`` over ``∇g·f = v``)."""
+    ``S = I ∓ d e₂e₁ᵀ`` (``Δf = ∓ d v e₂`` over ``∇g·f = v``). A switch declared
+    twice (both vanish at the same instants) is one surface: one saltation per crossing."""
     import scipy.linalg
 
     n, w, d = 16, 1.0, 0.5
     h = 2 * np.pi / w / n
     t_star = 0.5 * h
-    sys = _Jumping(float(np.cos(0.3 * h * w)), d, piecewise_constant)
+    sys = (_JumpingTwice if declared_twice else _Jumping)(float(np.cos(0.3 * h * w)), d, piecewise_constant)
     hb = hj.HarmonicBalance(1)
     coeffs = jnp.asarray([[0.0], [np.cos(w * t_star)], [np.sin(w * t_star)]])
     t1, t2, period = t_star - 0.3 * h, t_star + 0.3 * h, 2 * np.pi / w
@@ -399,3 +408,19 @@ def test_two_jumps_inside_one_grid_step_get_their_saltations(piecewise_constant)
     ) @ scipy.linalg.expm(a0 * t1)
     mono = np.asarray(hj.monodromy(sys, hb, coeffs, w, n))
     np.testing.assert_allclose(mono, exact, rtol=0, atol=1e-12)
+
+
+def test_the_rigid_mode_complement_is_an_orthonormal_basis_of_the_rest():
+    """`system_multipliers` projects on ``span(U)⊥`` by Householder reflections: orthonormal,
+    orthogonal to U, also for columns with a zero first entry."""
+    from hypoidjax._solvers.floquet import _complement
+
+    rng = np.random.default_rng(1)
+    coordinate = np.zeros((6, 2))
+    coordinate[1, 0], coordinate[3, 1] = 1.0, -2.0
+    for u in (rng.standard_normal((28, 2)), rng.standard_normal((7, 3)), coordinate):
+        q = np.asarray(_complement(jnp.asarray(u)))
+        m, j = u.shape
+        assert q.shape == (m, m - j)
+        np.testing.assert_allclose(q.T @ q, np.eye(m - j), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(q.T @ u, 0.0, rtol=0, atol=1e-14)

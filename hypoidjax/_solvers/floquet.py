@@ -303,8 +303,10 @@ def n_switches(system) -> int:
 
 
 def _crossing_cap(n_steps: int) -> int:
-    """Switch crossings per period that the stepped paths resolve: ``max(8, n_steps / 4)``."""
-    return min(n_steps, max(8, n_steps // 4))
+    """Switch crossings per period that the stepped paths resolve: ``max(8, n_steps / 2)``
+    (the pair's double-sided impact crosses its four switches 8 times a period; period-4 such
+    orbits 32 times, at 64 steps)."""
+    return min(n_steps, max(8, n_steps // 2))
 
 
 def _stepped(vm, hb, coeffs, omega, n_steps, propagate):
@@ -351,7 +353,7 @@ def _switch_intervals(vm, hb, coeffs, omega, n_steps, crossings):
     t, on_grid = nodes[order], order < ngrid
     standard = on_grid[:-1] & on_grid[1:]
     width = jnp.where(standard, 0.5 * h, t[1:] - t[:-1])
-    a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0), k, valid, g0)
+    a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0), k, _salted(tc, valid, period), g0)
     ends = jnp.argsort(order)[ngrid:] - 1  # the interval that ends at each crossing
     zeros = jnp.zeros((ngrid - 1 + cap, a.shape[1]))
     return t[:-1], width, standard, (zeros.at[ends].set(a), zeros.at[ends].set(b))
@@ -370,6 +372,15 @@ def _leading(count, n, fn, none):
         jnp.where(count == 0, 0, jnp.where(count <= few, 1, 2)),
         (none, lambda: fn(np.arange(few)), lambda: fn(np.arange(n))),
     )
+
+
+def _salted(tc, valid, period):
+    """The crossings (sorted `tc`) that carry a saltation. One at the same instant as the one
+    before it (two switch functions vanishing together, as the pair's contact edge and side
+    switch at x̃ = -1) crosses the same surface: its jump, measured across the surface, is
+    already in the first one's saltation."""
+    before = jnp.concatenate([jnp.full(1, -jnp.inf), tc[:-1]])
+    return valid & (tc - before > 1e-9 * period)
 
 
 def _saltation_rank_one(vm, hb, coeffs, omega, tc, k, has, g_before):
@@ -522,9 +533,10 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
     m = jnp.sum(valid)
     last = tc.shape[0] - 1
     zeros = jnp.zeros((tc.shape[0], 2 * n))
+    salted = _salted(tc, valid, period)
 
     def saltations(i):  # of the entries i (the crossings come first)
-        a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0)[i], k[i], valid[i], g0[i])
+        a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0)[i], k[i], salted[i], g0[i])
         return zeros.at[i].set(a), zeros.at[i].set(b)
 
     a, b = _leading(m, n_steps, saltations, lambda: (zeros, zeros))
@@ -550,8 +562,9 @@ def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_step
     on the harmonic solution, also two crossings in one step, as at grazing), each piece is a
     step of a smooth field, and the saltation matrix ``S = I + (f⁺ - f⁻) ∇gᵀ / (∇g · f⁻)`` is
     applied at each crossing; it is the identity at kinks, where the field is continuous. A
-    period with more than ``max(8, n_steps / 4)`` crossings is not resolved: NaN. The variational equation is that of
-    ``system.variational_model()`` (the sharp-switch model for a blended one).
+    period with more than ``max(8, n_steps / 2)`` crossings is not resolved: NaN. The
+    variational equation is that of ``system.variational_model()`` (the sharp-switch model
+    for a blended one).
 
     Systems whose Jacobian is constant between switches (`jacobian_piecewise_constant()`: a
     rotor with a constant-stiffness mesh and backlash, a linear system) are propagated exactly,
@@ -572,9 +585,10 @@ def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_step
 def default_floquet_steps(hb: HarmonicBalance) -> int:
     """Default propagator steps per period: ``max(64, 4 R)``.
 
-    With the steps split at the switch crossings the product converges at the Magnus order:
-    on the ch3 baseline branch (R = 16) the largest multiplier is within 4e-7 of the
-    1024-step value at 32 steps and 8e-9 at 64 (`benchmarks/bench_core.py` prints the check).
+    With the steps cut at the switch crossings the product converges at the Magnus order:
+    on the ch3 baseline branch (R = 16, all 298 points) the largest multiplier is within
+    6.9e-7 of the 1024-step value at 32 steps, 4.0e-8 at 64 and 2.4e-9 at 128
+    (`benchmarks/bench_core.py` prints the check on 25 of them).
     """
     return max(64, 4 * hb.n_harmonics)
 
@@ -602,9 +616,22 @@ def system_multipliers(system: AbstractSystem, mono) -> Complex[Array, " m"]:
         return sorted_multipliers(mono)
     z = jnp.zeros_like(phi)
     u = jnp.concatenate([jnp.concatenate([phi, z], axis=1), jnp.concatenate([z, phi], axis=1)], axis=0)
-    qfull, _ = jnp.linalg.qr(u, mode="complete")
-    q = qfull[:, 2 * k :]
+    q = _complement(u)
     return sorted_multipliers(q.T @ mono @ q)
+
+
+def _complement(u):
+    """An orthonormal basis ``(m, m - j)`` of the orthogonal complement of the columns of `u`
+    ``(m, j)`` (full column rank, j static): one Householder reflection per column, in plain
+    XLA operations (a complete QR was a LAPACK call per branch point, 38 µs on the rotor)."""
+    q = jnp.eye(u.shape[0])
+    for i in range(u.shape[1]):
+        x = q.T @ u[:, i]  # the column in the current complement's coordinates
+        sign = jnp.where(x[0] >= 0, 1.0, -1.0)
+        v = x.at[0].add(sign * jnp.linalg.norm(x))
+        h = jnp.eye(x.shape[0]) - 2.0 * jnp.outer(v, v) / (v @ v)  # h e₀ ∝ x: drop that column
+        q = q @ h[:, 1:]
+    return q
 
 
 @eqx.filter_jit
