@@ -10,7 +10,8 @@
   on its first points, warm. The two step sequences differ: the arclength and the relative
   change that control the step are measured in different unknowns (every DOF's harmonics
   against the mesh coordinates'), so the points are not the same (their Ω differ by up to
-  the printed value) and the ratio compares the cost of the same number of points.
+  the printed value) and the ratio compares the cost of the same number of points: with
+  Floquet and locating, with Floquet alone, and the harmonic balance alone.
 - **(c) NI**: `steady_state` (Dopri8, rtol = atol = 1e-10, `--ni-transient` transient +
   10 recorded mesh periods) at `--ni-points` frequencies of the branch, warm, scaled to the
   branch's number of points.
@@ -103,9 +104,13 @@ def main():
     plain = dict(stability=False, locate=False)
     full_hbm = best(lambda: branch(full, k, **plain)().omega, args.repeats + 1)
     cond_hbm = best(lambda: branch(cond, k, **plain)().omega, args.repeats + 1)
+    nolocate = dict(locate=False)
+    full_fl = best(lambda: branch(full, k, **nolocate)().omega, args.repeats + 1)
+    cond_fl = best(lambda: branch(cond, k, **nolocate)().omega, args.repeats + 1)
     print(
-        f"    harmonic balance alone (no Floquet, no locating), same points: full {full_hbm:.3f} s vs "
-        f"condensed {cond_hbm:.3f} s -> {full_hbm / cond_hbm:.1f}x"
+        f"    with Floquet, without locating: full {full_fl:.3f} s vs condensed {cond_fl:.3f} s -> "
+        f"{full_fl / cond_fl:.1f}x; harmonic balance alone: full {full_hbm:.3f} s vs condensed "
+        f"{cond_hbm:.3f} s -> {full_hbm / cond_hbm:.1f}x"
     )
     cond_plain = best(lambda: branch(cond, **plain)().omega, args.repeats)
     cond_nolocate = best(lambda: branch(cond, locate=False)().omega, args.repeats)
