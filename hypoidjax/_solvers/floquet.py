@@ -310,12 +310,12 @@ def _crossing_cap(n_steps: int) -> int:
 
 
 def _stepped(vm, hb, coeffs, omega, n_steps, propagate):
-    """`propagate(start, width, standard, a, b)` over the intervals of one period (below).
+    """`propagate(start, width, standard, saltation)` over the intervals of one period.
 
     A period without a switch crossing (say a rotor that never loses contact) is the
-    ``2 n_steps`` half-steps alone; a period with crossings is cut at them too
-    (`_switch_intervals`). An XLA conditional: one branch runs. NaN where the period has more
-    crossings than `_crossing_cap` (not resolved).
+    ``2 n_steps`` half-steps alone, with `saltation` None; a period with crossings is cut at
+    them too, with `saltation` ``(a, b)`` (`_switch_intervals`). An XLA conditional: one branch
+    runs. NaN where the period has more crossings than `_crossing_cap` (not resolved).
     """
     crossings = _all_switch_crossings(vm, hb, coeffs, omega, n_steps)
     h = hb.period(omega) / n_steps
