@@ -108,12 +108,9 @@ def _ordered_product(mats):
 
 def _magnus4(system, t0, h, coeffs, hb, omega):
     """Fourth-order Magnus exponents of the steps ``[t0, t0 + h]`` (arrays of steps)."""
-    w = hb.fundamental(omega)
     g = np.sqrt(3.0) / 6.0
     t = t0[:, None] + h[:, None] * jnp.asarray([0.5 - g, 0.5 + g])[None, :]
-    e = basis(w * t.ravel(), hb.n_harmonics)
-    q = e @ coeffs
-    v = w * (e @ (jnp.asarray(derivative_matrix(hb.n_harmonics)) @ coeffs))
+    q, v = _state(hb, coeffs, omega, t.ravel())
     a = jax.vmap(_jacobian_matrix, in_axes=(None, 0, 0, 0, None))(system, t.ravel(), q, v, omega)
     a = a.reshape(t.shape[0], 2, *a.shape[1:])
     a1, a2 = a[:, 0], a[:, 1]
@@ -123,9 +120,14 @@ def _magnus4(system, t0, h, coeffs, hb, omega):
 
 
 def _state(hb, coeffs, omega, t):
-    w = hb.fundamental(omega)
-    e = basis(w * t, hb.n_harmonics)
-    return e @ coeffs, w * (e @ (jnp.asarray(derivative_matrix(hb.n_harmonics)) @ coeffs))
+    """``(q, q')`` of the harmonic solution at the instants `t`."""
+    return _state_at_phases(hb, coeffs, omega, hb.fundamental(omega) * t)
+
+
+def _state_at_phases(hb, coeffs, omega, phase):
+    """``(q, q')`` at the phases ``w t`` (a NumPy `phase` gives a constant basis, no trigonometry)."""
+    e = basis(phase, hb.n_harmonics)
+    return e @ coeffs, hb.fundamental(omega) * (e @ (jnp.asarray(derivative_matrix(hb.n_harmonics)) @ coeffs))
 
 
 class _LowRank(eqx.Module):
@@ -235,12 +237,8 @@ def _structured_monodromy(vm, hb, coeffs, omega, n_steps):
         return _accumulate(spec, _collocation_factors(vm, spec, hb, coeffs, omega, t0, jnp.full(n_steps, h)))
 
     def propagate(start, width, standard, saltation):
-        if saltation is None:  # uniform half-steps: one set of weights
-            weights = jax.tree.map(
-                lambda w: jnp.broadcast_to(w, (width.shape[0], *w.shape)), _stage_weights(0.5 * h * spec.lam)
-            )
-        else:
-            weights = _interval_weights(spec.lam, width, standard, 0.5 * h, 2 * _crossing_cap(n_steps))
+        few = 0 if saltation is None else 2 * _crossing_cap(n_steps)  # intervals not of width h/2
+        weights = _interval_weights(spec.lam, width, standard, 0.5 * h, few)
         factors = _collocation_factors(vm, spec, hb, coeffs, omega, start, width, weights)
         if saltation is not None:
             a, b = saltation
@@ -318,8 +316,9 @@ def _stepped(vm, hb, coeffs, omega, n_steps, propagate):
     runs. NaN where the period has more crossings than `_crossing_cap` (not resolved).
     """
     crossings = _all_switch_crossings(vm, hb, coeffs, omega, n_steps)
+    _, _, valid, _, overflow = crossings
     h = hb.period(omega) / n_steps
-    overflow = crossings[4] | (jnp.sum(crossings[2]) > _crossing_cap(n_steps))
+    overflow = overflow | (jnp.sum(valid) > _crossing_cap(n_steps))
 
     def smooth():
         n2 = 2 * n_steps
@@ -328,7 +327,7 @@ def _stepped(vm, hb, coeffs, omega, n_steps, propagate):
     def switched():
         return propagate(*_switch_intervals(vm, hb, coeffs, omega, n_steps, crossings))
 
-    out = jax.lax.cond(jnp.any(crossings[2]), switched, smooth)
+    out = jax.lax.cond(jnp.any(valid), switched, smooth)
     return jnp.where(overflow, jnp.nan, out)
 
 
@@ -455,9 +454,7 @@ def _all_switch_crossings(vm, hb, coeffs, omega, n_steps: int):
 
     # The grid nodes are at the phases 2π j / n_steps: a constant basis (no trigonometry).
     t_nodes = jnp.arange(n_steps + 1) * h
-    e = basis(2 * np.pi * np.arange(n_steps + 1) / n_steps, hb.n_harmonics)
-    q_nodes = e @ coeffs
-    v_nodes = hb.fundamental(omega) * (e @ (derivative_matrix(hb.n_harmonics) @ coeffs))
+    q_nodes, v_nodes = _state_at_phases(hb, coeffs, omega, 2 * np.pi * np.arange(n_steps + 1) / n_steps)
     gv, dgv = jax.vmap(lambda t, q, v: jax.jvp(gfun, (t, q), (jnp.ones_like(t), v)))(t_nodes, q_nodes, v_nodes)
     p0, p1, m0, m1 = gv[:-1], gv[1:], dgv[:-1] * h, dgv[1:] * h
     # Extremum of the cubic at the zero of its (linearly interpolated) rate; its value there.
