@@ -1,5 +1,8 @@
 """Core solvers against closed forms: linear FRF, Duffing H=1, dead zone, Mathieu, baseline."""
 
+import dataclasses
+
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -408,6 +411,36 @@ def test_two_jumps_inside_one_grid_step_get_their_saltations(piecewise_constant,
     ) @ scipy.linalg.expm(a0 * t1)
     mono = np.asarray(hj.monodromy(sys, hb, coeffs, w, n))
     np.testing.assert_allclose(mono, exact, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("piecewise_constant", [True, False])
+def test_more_crossings_than_the_cap_are_reported_unresolved(piecewise_constant, baseline_branch_r8):
+    """A solution ``cos 5ωt`` crosses the switch ``q = 0`` ten times a period: more than the
+    8 that 8 steps resolve (on the exact path at most `n_steps`, on the stepped ones at most
+    ``max(8, n_steps / 2)``), so the monodromy is NaN and `floquet` says it is unresolved
+    (stable False by default, not by analysis); 32 steps resolve it, and the linear field's
+    monodromy is then ``exp(A T)``. A branch lists such points in `floquet_unresolved`."""
+    import scipy.linalg
+
+    sys, w = _Jumping(0.0, 0.0, piecewise_constant), 1.0
+    hb = hj.HarmonicBalance(5)
+    coeffs = jnp.zeros((11, 1)).at[9, 0].set(1.0)  # cos 5ωt
+    t, q, _, _ = hb.states(coeffs, w)
+    np.testing.assert_allclose(np.asarray(q[:, 0]), np.cos(5 * w * np.asarray(t)), atol=1e-14)
+    coarse = hj.floquet(sys, hb, coeffs, w, n_steps=8)
+    assert not bool(coarse.resolved) and not bool(coarse.stable)
+    assert np.all(np.isnan(np.asarray(coarse.multipliers)))
+    fine = hj.floquet(sys, hb, coeffs, w, n_steps=32)
+    assert bool(fine.resolved) and bool(fine.stable)
+    a = np.array([[0.0, 1.0], [-1.0, -0.1]])
+    np.testing.assert_allclose(np.asarray(fine.monodromy), scipy.linalg.expm(a * 2 * np.pi / w), rtol=0, atol=1e-12)
+
+    b = baseline_branch_r8
+    assert b.floquet_unresolved().size == 0
+    broken = eqx.tree_at(lambda x: x.multipliers, b, b.multipliers.at[3].set(jnp.nan))
+    assert list(broken.floquet_unresolved()) == [3]
+    off = eqx.tree_at(lambda x: x.multipliers, b, jnp.full_like(b.multipliers, jnp.nan))
+    assert dataclasses.replace(off, stability=False).floquet_unresolved().size == 0
 
 
 def test_the_rigid_mode_complement_is_an_orthonormal_basis_of_the_rest():

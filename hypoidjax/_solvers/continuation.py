@@ -98,7 +98,8 @@ class Branch(eqx.Module):
     located point between this point and the previous one), `iterations` (Newton), `converged`,
     `valid`, and `domega_ds` (tangent's Ω component). `result` says how the branch ended.
     `located`: the located bifurcations ([`hypoidjax.BifurcationPoint`][]) in branch order;
-    `peak_point`: the located maximum of the RMS.
+    `peak_point`: the located maximum of the RMS. `stability`: whether Floquet multipliers
+    were computed (`floquet_unresolved` lists the points where they could not be).
     """
 
     omega: Float[Array, " P"]
@@ -120,6 +121,7 @@ class Branch(eqx.Module):
     dof: int = eqx.field(static=True, default=0)
     located: tuple = ()
     peak_point: BifurcationPoint | None = None
+    stability: bool = eqx.field(static=True, default=True)
 
     @property
     def converged(self) -> Bool[Array, " P"]:
@@ -133,6 +135,17 @@ class Branch(eqx.Module):
     def ok(self) -> bool:
         """Whether the branch ended successfully (it reached the end of the frequency range)."""
         return bool(self.result == RESULTS.successful)
+
+    def floquet_unresolved(self) -> np.ndarray:
+        """Indices of the points whose Floquet multipliers are NaN although stability was
+        asked for: their period had more switch crossings than the propagator resolves
+        (`floquet_steps` on the exact piecewise-constant path, ``max(8, floquet_steps / 2)`` on
+        the others; a period-n impact orbit can have more). Their `stable` is
+        False by default, not by analysis; rerun with more `floquet_steps`."""
+        if not self.stability:
+            return np.zeros(0, int)
+        mu = np.asarray(self.multipliers)[: int(self.n_points)]
+        return np.flatnonzero(~np.all(np.isfinite(mu), axis=1))
 
     def result_message(self) -> str:
         """``"successful"`` or the message of the code the branch ended with."""
@@ -428,6 +441,7 @@ def _statistics(system, hb, n, bufs, result, shape, opts: _Options) -> Branch:
         result=result,
         hb=hb,
         dof=opts.dof,
+        stability=bool(opts.stability),
     )
 
 

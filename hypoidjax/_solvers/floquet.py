@@ -511,8 +511,9 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
     Jacobian ``A`` is evaluated at each interval's midpoint and the interval is propagated by
     ``exp(A τ)``, with the saltation matrix at each crossing. A period without a crossing is
     one exponential. Costs one `expm_batch` per interval (a few per period on a rotor with
-    backlash) instead of collocation on every step; exact to rounding as long as no switch
-    crosses twice within one grid step.
+    backlash) instead of collocation on every step; exact to rounding as long as every
+    crossing is found (also two in one grid step, by the search's extremum node) and there are
+    at most `n_steps` of them (NaN beyond).
     """
     period = hb.period(omega)
     n = vm.ndof
@@ -680,11 +681,16 @@ class FloquetSolution(eqx.Module):
 
     The multipliers leave out the neutral ones of the system's rigid modes
     ([`hypoidjax._solvers.floquet.system_multipliers`][]): shape ``(2 ndof - 2k,)``.
+    `resolved` is False where the period had more switch crossings than the propagator
+    resolves (`n_steps` on the exact piecewise-constant path, ``max(8, n_steps / 2)`` on the
+    others): the monodromy and multipliers are then NaN and `stable` is False, but the
+    stability is unknown, not decided (raise `n_steps`).
     """
 
     monodromy: Float[Array, "m m"]
     multipliers: Complex[Array, " m"]
     stable: Bool[Array, ""]
+    resolved: Bool[Array, ""]
 
 
 @eqx.filter_jit
@@ -712,4 +718,4 @@ def floquet(
         system, hb, jnp.asarray(coeffs, float), jnp.asarray(omega, float), n_steps or default_floquet_steps(hb)
     )
     mu = system_multipliers(system, mono)
-    return FloquetSolution(mono, mu, jnp.abs(mu[0]) <= 1 + tol)
+    return FloquetSolution(mono, mu, jnp.abs(mu[0]) <= 1 + tol, jnp.all(jnp.isfinite(mono)))

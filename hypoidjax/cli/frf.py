@@ -189,6 +189,9 @@ def run_frf(spec: str, out, *, given: dict | None = None, cache: dict | None = N
     }
     if note:
         record["note"] = note
+    unresolved = branch.floquet_unresolved()
+    if unresolved.size:  # stable = False there by default, not by analysis
+        record["floquet_unresolved_omega"] = [float(branch.omega[i]) for i in unresolved]
     if stats is not None and "mesh_force" in stats and len(branch):
         i = int(np.argmax(stats["mesh_force"]["rms"]))
         record["peak_dynamic_mesh_force"] = {
@@ -216,6 +219,12 @@ def _cmd(args) -> int:
         f"frf {args.config}: {rec['points']} points, result {rec['result']}, "
         f"compile {rec['compile_seconds']:.2f} s, solve {rec['solve_seconds']:.3f} s; wrote {args.out}"
     )
+    if rec.get("floquet_unresolved_omega"):
+        print(
+            f"warning: the stability of {len(rec['floquet_unresolved_omega'])} points is unresolved (more switch "
+            "crossings per period than the Floquet propagator resolves; raise floquet_steps); see run.json",
+            file=sys.stderr,
+        )
     return 0 if rec["result"] == "successful" else 1
 
 
