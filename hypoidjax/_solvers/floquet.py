@@ -352,10 +352,16 @@ def _switch_intervals(vm, hb, coeffs, omega, n_steps, crossings):
     t, on_grid = nodes[order], order < ngrid
     standard = on_grid[:-1] & on_grid[1:]
     width = jnp.where(standard, 0.5 * h, t[1:] - t[:-1])
-    a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0), k, _salted(tc, valid, period), g0)
+    salted, at = _salted(tc, valid, period), jnp.where(valid, tc, 0.0)
     ends = jnp.argsort(order)[ngrid:] - 1  # the interval that ends at each crossing
-    zeros = jnp.zeros((ngrid - 1 + cap, a.shape[1]))
-    return t[:-1], width, standard, (zeros.at[ends].set(a), zeros.at[ends].set(b))
+    zeros = jnp.zeros((ngrid - 1 + cap, 2 * vm.ndof))
+
+    def saltations(ab, i):  # of the crossings i (they come first), at the intervals they end
+        a, b = _saltation_rank_one(vm, hb, coeffs, omega, at[i], k[i], salted[i], g0[i])
+        j = jnp.where(i < cap, ends[jnp.minimum(i, cap - 1)], ngrid - 1 + cap)  # past the end: dropped
+        return ab[0].at[j].set(a, mode="drop"), ab[1].at[j].set(b, mode="drop")
+
+    return t[:-1], width, standard, _in_chunks(jnp.sum(valid), cap, saltations, (zeros, zeros))
 
 
 def _own(values, k):
@@ -363,14 +369,16 @@ def _own(values, k):
     return jnp.take_along_axis(values, k[:, None], axis=1)[:, 0]
 
 
-def _leading(count, n, fn, none):
-    """`fn` on the first few (8) entries when at most that many of the `n` are used (the usual
-    case), on all `n` otherwise, `none()` when `count` is zero: an XLA switch, one branch runs."""
-    few = min(8, n)
-    return jax.lax.switch(
-        jnp.where(count == 0, 0, jnp.where(count <= few, 1, 2)),
-        (none, lambda: fn(np.arange(few)), lambda: fn(np.arange(n))),
-    )
+def _in_chunks(count, n, update, state, size: int = 8):
+    """`update(state, idx)` over the first `count` of `n` entries, `size` at a time: a loop of
+    ``ceil(count / size)`` passes (none for ``count = 0``; one in the usual case of a few
+    crossings), so `update` is traced once whatever the count. ``idx`` runs past the first
+    `count` entries to a multiple of `size`, and past `n` when `size` does not divide it:
+    `update` ignores the entries it does not need and drops those past `n` (scatter with
+    ``mode="drop"``)."""
+    size = min(size, n)
+    passes = (count + size - 1) // size
+    return jax.lax.fori_loop(0, passes, lambda c, st: update(st, c * size + jnp.arange(size)), state)
 
 
 def _salted(tc, valid, period):
@@ -483,7 +491,7 @@ def _all_switch_crossings(vm, hb, coeffs, omega, n_steps: int):
     start, width, k = sub_start[sel // ns], sub_h[sel // ns], sel % ns
     theta = jnp.where(valid, ga / jnp.where(ga != gb, ga - gb, 1.0), 0.5)
 
-    def refine(idx):  # Newton on the harmonic solution for the entries idx, dg/dt = ∂g/∂t + ∇g·q'
+    def refine(theta, idx):  # Newton on the harmonic solution for the entries idx, dg/dt = ∂g/∂t + ∇g·q'
         st, wd, kk, ok = start[idx], width[idx], k[idx], valid[idx]
 
         def step(th, _):
@@ -495,9 +503,9 @@ def _all_switch_crossings(vm, hb, coeffs, omega, n_steps: int):
             return jnp.clip(th - d, 0.0, 1.0), None
 
         # Six steps: near grazing the roots are flat.
-        return theta.at[idx].set(jax.lax.scan(step, theta[idx], None, length=6)[0])
+        return theta.at[idx].set(jax.lax.scan(step, theta[idx], None, length=6)[0], mode="drop")
 
-    theta = _leading(n_cross, n_steps, refine, lambda: theta)
+    theta = _in_chunks(jnp.minimum(n_cross, n_steps), n_steps, refine, theta)
     tc = jnp.where(valid, start + theta * width, jnp.inf)
     order = jnp.argsort(tc)
     return tc[order], k[order], valid[order], ga[order], n_cross > n_steps
@@ -533,11 +541,11 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
     zeros = jnp.zeros((tc.shape[0], 2 * n))
     salted = _salted(tc, valid, period)
 
-    def saltations(i):  # of the entries i (the crossings come first)
+    def saltations(ab, i):  # of the entries i (the crossings come first)
         a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0)[i], k[i], salted[i], g0[i])
-        return zeros.at[i].set(a), zeros.at[i].set(b)
+        return ab[0].at[i].set(a, mode="drop"), ab[1].at[i].set(b, mode="drop")
 
-    a, b = _leading(m, n_steps, saltations, lambda: (zeros, zeros))
+    a, b = _in_chunks(m, n_steps, saltations, (zeros, zeros))
 
     def interval(j, p):
         ta = jnp.where(j == 0, 0.0, tc[jnp.maximum(j - 1, 0)])
