@@ -259,86 +259,126 @@ def _closed(sa, wa, sb, wb, opts):
     return (jnp.abs(wb - wa) <= opts.omega_tol) & (sb - sa <= jnp.sqrt(opts.omega_tol))
 
 
+#: Phases of `_locate`'s loop: the bracket's two ends, regula falsi, the multipliers at the end.
+_END_A, _END_B, _FALSI, _FINAL, _DONE = range(5)
+
+
 @eqx.filter_jit
 def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
-    """Regula falsi (Illinois) on test function `kind` between two points of the curve."""
+    """Regula falsi (Illinois) on test function `kind` between two points of the curve.
+
+    One loop does it all, so that its program holds one copy of the corrector and one of the
+    Floquet propagator (it held two and three: 14.4k lines of HLO, now 6.1k; compile about
+    half): its first two passes evaluate the bracket's ends, the next ones the regula-falsi
+    iterates, and for a fold or a peak (whose iterations need no multipliers) a last pass solves
+    the located point again and takes its multipliers.
+    """
     system = system.frozen()
     shape = tuple(hb.unknown_shape(system))
     chord = u_b - u_a
     length = jnp.linalg.norm(chord)
     d = chord / length
-
+    n_mu = n_multipliers(system)
+    nan_mu = jnp.full(n_mu, jnp.nan + 0j)
     # Only period-doubling and Neimark-Sacker test functions need the multipliers in every
     # iteration; a fold or a peak gets them once, at the located point (Floquet is most of the
     # cost of an evaluation).
     needs_mu = (kind == KINDS.index("period-doubling")) | (kind == KINDS.index("neimark-sacker"))
 
-    def multipliers(u):
-        return point_multipliers(system, hb, u, shape, opts.floquet_steps)
-
-    def no_multipliers(u):
-        return jnp.full(n_mu, jnp.nan + 0j)
-
-    def evaluate(s):
+    def corrected(s):  # the curve point in the plane d · (u - u_a) = s, and its tangent
         u, _, ok, jx, jw = bordered_newton(system, hb, shape, u_a + s * d, d, opts.tol, opts.newton_steps)
-        t = tangent(jx, jw, d)
-        if opts.stability:
-            mu = jax.lax.cond(needs_mu, multipliers, no_multipliers, u)
-            tests = test_functions(mu, t)
-        else:
-            mu = no_multipliers(u)
-            tests = jnp.stack([fold_test(t), jnp.nan, jnp.nan])
-        slope = jax.lax.cond(kind == PEAK, rms_slope, lambda uu, tt: jnp.zeros(()), u, t)
-        return u, mu, jnp.concatenate([tests, slope[None]])[kind], ok
+        return u, tangent(jx, jw, d), ok
 
     def rms_slope(u, t):  # only the peak's test (the full coefficients' derivative: not free)
         return jax.jvp(lambda uu: _rms(system, hb, uu, shape, opts.dof), (u,), (t,))[1]
 
-    n_mu = n_multipliers(system)
-    # Both ends through one traced copy of `evaluate` (a scan over the two): the program holds
-    # one copy per call site, and a smaller program loads faster from the store.
-    (ua, ub), (mua, mub), (ga, gb), (oka, okb) = jax.lax.map(evaluate, jnp.stack([jnp.zeros(()), length]))
-
-    def cond(c):
-        k, sa, ga, wa, sb, gb, wb, *_ = c
+    def going_on(k, sa, wa, sb, wb, ga, gb):
         return (k < opts.max_iterations) & ~_closed(sa, wa, sb, wb, opts) & (ga != 0) & (gb != 0)
 
     def body(c):
-        k, sa, ga, wa, sb, gb, wb, side, u, mu, g, ok = c
-        s = (sa * gb - sb * ga) / (gb - ga)
-        s = jnp.where(jnp.isfinite(s) & (s > sa) & (s < sb), s, 0.5 * (sa + sb))
-        u, mu, g, ok_s = evaluate(s)
-        right = jnp.sign(g) == jnp.sign(gb)  # the zero is in [sa, s]
-        # Illinois: halve the stale end's value when the same end is kept twice.
-        ga_new = jnp.where(right, jnp.where(side == 1, 0.5 * ga, ga), g)
-        gb_new = jnp.where(right, g, jnp.where(side == -1, 0.5 * gb, gb))
-        sa_new, wa_new = jnp.where(right, sa, s), jnp.where(right, wa, u[-1])
-        sb_new, wb_new = jnp.where(right, s, sb), jnp.where(right, u[-1], wb)
-        side_new = jnp.where(right, 1, -1)
-        return k + 1, sa_new, ga_new, wa_new, sb_new, gb_new, wb_new, side_new, u, mu, g, ok & ok_s
+        phase = c["phase"]
+        sa, ga, sb, gb, side = c["sa"], c["ga"], c["sb"], c["gb"], c["side"]
+        falsi = (sa * gb - sb * ga) / (gb - ga)
+        falsi = jnp.where(jnp.isfinite(falsi) & (falsi > sa) & (falsi < sb), falsi, 0.5 * (sa + sb))
+        final = phase == _FINAL
+        s = jnp.where(phase == _END_A, 0.0, jnp.where(phase == _END_B, length, jnp.where(final, c["s"], falsi)))
+        # The last pass solves the located point again (the same s, so the same point): at the
+        # top of the loop body the corrector runs faster than behind a conditional.
+        u, t, ok = corrected(s)
+        if opts.stability:
+            mu = jax.lax.cond(
+                needs_mu | final,
+                lambda uu: point_multipliers(system, hb, uu, shape, opts.floquet_steps),
+                lambda uu: nan_mu,
+                u,
+            )
+            tests = test_functions(mu, t)
+        else:
+            mu = nan_mu
+            tests = jnp.stack([fold_test(t), jnp.nan, jnp.nan])
+        slope = jax.lax.cond((kind == PEAK) & ~final, rms_slope, lambda uu, tt: jnp.zeros(()), u, t)
+        g = jnp.concatenate([tests, slope[None]])[kind]
 
-    pick_a = jnp.abs(ga) <= jnp.abs(gb)
-    init = (
-        jnp.asarray(0),
-        jnp.zeros(()),
-        ga,
-        ua[-1],
-        length,
-        gb,
-        ub[-1],
-        jnp.asarray(0),
-        jnp.where(pick_a, ua, ub),
-        jnp.where(pick_a, mua, mub),
-        jnp.where(pick_a, ga, gb),
-        oka & okb,
+        # The ends: b replaces a as the result if its test value is smaller.
+        keep_a = (phase == _END_B) & (jnp.abs(c["g"]) <= jnp.abs(g))
+        # Regula falsi; Illinois: halve the stale end's value when the same end is kept twice.
+        right = jnp.sign(g) == jnp.sign(gb)  # the zero is in [sa, s]
+        in_falsi = phase == _FALSI
+        ga_new = jnp.where(
+            phase == _END_A, g, jnp.where(in_falsi, jnp.where(right, jnp.where(side == 1, 0.5 * ga, ga), g), ga)
+        )
+        gb_new = jnp.where(
+            phase == _END_B, g, jnp.where(in_falsi, jnp.where(right, g, jnp.where(side == -1, 0.5 * gb, gb)), gb)
+        )
+        sa_new = jnp.where(in_falsi & ~right, s, sa)
+        sb_new = jnp.where(phase == _END_B, length, jnp.where(in_falsi & right, s, sb))
+        wa_new = jnp.where((phase == _END_A) | (in_falsi & ~right), u[-1], c["wa"])
+        wb_new = jnp.where((phase == _END_B) | (in_falsi & right), u[-1], c["wb"])
+        k = c["k"] + in_falsi
+        go = going_on(k, sa_new, wa_new, sb_new, wb_new, ga_new, gb_new)
+        last = _FINAL if opts.stability else _DONE
+        after_search = jnp.where(go, _FALSI, jnp.where(needs_mu, _DONE, last))
+        nxt = jnp.where(phase == _END_A, _END_B, jnp.where(final, _DONE, after_search))
+        return dict(
+            phase=nxt,
+            k=k,
+            sa=sa_new,
+            ga=ga_new,
+            wa=wa_new,
+            sb=sb_new,
+            gb=gb_new,
+            wb=wb_new,
+            side=jnp.where(in_falsi, jnp.where(right, 1, -1), side),
+            s=jnp.where(keep_a | final, c["s"], s),
+            u=jnp.where(keep_a | final, c["u"], u),
+            t=jnp.where(keep_a | final, c["t"], t),
+            mu=jnp.where(keep_a, c["mu"], mu),
+            g=jnp.where(keep_a | final, c["g"], g),
+            ok=jnp.where(final, c["ok"], jnp.where(phase == _END_A, ok, c["ok"] & ok)),
+        )
+
+    zero = jnp.zeros(())
+    init = dict(
+        phase=jnp.asarray(_END_A),
+        k=jnp.asarray(0),
+        sa=zero,
+        ga=zero,
+        wa=zero,
+        sb=length,
+        gb=zero,
+        wb=zero,
+        side=jnp.asarray(0),
+        s=zero,
+        u=u_a,
+        t=d,
+        mu=nan_mu,
+        g=zero,
+        ok=jnp.asarray(True),
     )
-    out = jax.lax.while_loop(cond, body, init)
-    k, _, ga, wa, _, gb, wb, _, u, mu, g, ok = out
-    if opts.stability:
-        mu = jax.lax.cond(needs_mu, lambda uu: mu, multipliers, u)
-    bracketed = jnp.sign(ga) != jnp.sign(gb)
-    closed = _closed(out[1], wa, out[4], wb, opts) | (g == 0)
-    return u, mu, g, ok & bracketed & closed, k
+    out = jax.lax.while_loop(lambda c: c["phase"] != _DONE, body, init)
+    bracketed = jnp.sign(out["ga"]) != jnp.sign(out["gb"])
+    closed = _closed(out["sa"], out["wa"], out["sb"], out["wb"], opts) | (out["g"] == 0)
+    return out["u"], out["mu"], out["g"], out["ok"] & bracketed & closed, out["k"]
 
 
 def point_fields(hb, u, mu, g, ok, coeffs, dof: int, xp=jnp) -> dict:
