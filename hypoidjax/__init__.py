@@ -14,6 +14,26 @@ if os.environ.get("HYPOIDJAX_XLA_EIGEN_THREADS", "") in ("", "0"):
     if "xla_cpu_multi_thread_eigen" not in _flags:
         os.environ["XLA_FLAGS"] = f"{_flags} --xla_cpu_multi_thread_eigen=false".strip()
 
+
+def _known_jaxlib(*releases: str) -> bool:
+    """Whether the installed jaxlib is one of `releases` (``"major.minor"``), without importing it."""
+    try:
+        version = importlib.metadata.version("jaxlib")
+    except importlib.metadata.PackageNotFoundError:
+        return False
+    return ".".join(version.split(".")[:2]) in releases
+
+
+# XLA's elemental emitters instead of its newer fusion emitters on CPU: the same programs
+# compile in 25-35 % less time (ch3 baseline branch, R = 16: 13.6 -> 8.8 s; the light rotor:
+# 27 -> 18 s) and run as fast (benchmarks/bench_core.py). Only on the jaxlib releases where this
+# was measured: an XLA flag a release does not know aborts the process.
+# HYPOIDJAX_XLA_FUSION_EMITTERS=1, or the flag in XLA_FLAGS, leaves XLA's choice alone.
+if os.environ.get("HYPOIDJAX_XLA_FUSION_EMITTERS", "") in ("", "0") and _known_jaxlib("0.10"):
+    _flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_use_fusion_emitters" not in _flags:
+        os.environ["XLA_FLAGS"] = f"{_flags} --xla_cpu_use_fusion_emitters=false".strip()
+
 import jax  # noqa: E402
 
 
