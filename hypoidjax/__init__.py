@@ -4,15 +4,20 @@ import importlib.metadata
 import os
 
 
+def _default_xla_flag(name: str, value: str, opt_out: str) -> None:
+    """Append ``--name=value`` to XLA_FLAGS unless the environment variable `opt_out` is set
+    (not "0") or XLA_FLAGS already names the flag."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if os.environ.get(opt_out, "") in ("", "0") and name not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --{name}={value}".strip()
+
+
 # Single-threaded Eigen inside XLA's CPU operations: our operations are small (matrices of tens
 # of rows), so the pool gains nothing. (It was first set against hangs of compiled loops whose
 # cause was jaxlib's batched LAPACK kernels waiting on XLA's pool; see `_linalg`.)
 # Takes effect when the CPU backend starts (the first computation); HYPOIDJAX_XLA_EIGEN_THREADS=1
 # leaves XLA_FLAGS alone.
-if os.environ.get("HYPOIDJAX_XLA_EIGEN_THREADS", "") in ("", "0"):
-    _flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_multi_thread_eigen" not in _flags:
-        os.environ["XLA_FLAGS"] = f"{_flags} --xla_cpu_multi_thread_eigen=false".strip()
+_default_xla_flag("xla_cpu_multi_thread_eigen", "false", "HYPOIDJAX_XLA_EIGEN_THREADS")
 
 
 def _known_jaxlib(*releases: str) -> bool:
@@ -29,10 +34,8 @@ def _known_jaxlib(*releases: str) -> bool:
 # 27 -> 18 s) and run as fast (benchmarks/bench_core.py). Only on the jaxlib releases where this
 # was measured: an XLA flag a release does not know aborts the process.
 # HYPOIDJAX_XLA_FUSION_EMITTERS=1, or the flag in XLA_FLAGS, leaves XLA's choice alone.
-if os.environ.get("HYPOIDJAX_XLA_FUSION_EMITTERS", "") in ("", "0") and _known_jaxlib("0.10"):
-    _flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_use_fusion_emitters" not in _flags:
-        os.environ["XLA_FLAGS"] = f"{_flags} --xla_cpu_use_fusion_emitters=false".strip()
+if _known_jaxlib("0.10"):
+    _default_xla_flag("xla_cpu_use_fusion_emitters", "false", "HYPOIDJAX_XLA_FUSION_EMITTERS")
 
 import jax  # noqa: E402
 

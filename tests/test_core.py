@@ -414,12 +414,12 @@ def test_two_jumps_inside_one_grid_step_get_their_saltations(piecewise_constant,
 
 
 @pytest.mark.parametrize("piecewise_constant", [True, False])
-def test_more_crossings_than_the_cap_are_reported_unresolved(piecewise_constant, baseline_branch_r8):
+def test_more_crossings_than_the_cap_are_reported_unresolved(piecewise_constant):
     """A solution ``cos 5ωt`` crosses the switch ``q = 0`` ten times a period: more than the
     8 that 8 steps resolve (on the exact path at most `n_steps`, on the stepped ones at most
     ``max(8, n_steps / 2)``), so the monodromy is NaN and `floquet` says it is unresolved
     (stable False by default, not by analysis); 32 steps resolve it, and the linear field's
-    monodromy is then ``exp(A T)``. A branch lists such points in `floquet_unresolved`."""
+    monodromy is then ``exp(A T)``."""
     import scipy.linalg
 
     sys, w = _Jumping(0.0, 0.0, piecewise_constant), 1.0
@@ -435,6 +435,9 @@ def test_more_crossings_than_the_cap_are_reported_unresolved(piecewise_constant,
     a = np.array([[0.0, 1.0], [-1.0, -0.1]])
     np.testing.assert_allclose(np.asarray(fine.monodromy), scipy.linalg.expm(a * 2 * np.pi / w), rtol=0, atol=1e-12)
 
+
+def test_a_branch_lists_its_unresolved_points(baseline_branch_r8):
+    """`floquet_unresolved`: the points with NaN multipliers, none when stability was off."""
     b = baseline_branch_r8
     assert b.floquet_unresolved().size == 0
     broken = eqx.tree_at(lambda x: x.multipliers, b, b.multipliers.at[3].set(jnp.nan))

@@ -352,16 +352,8 @@ def _switch_intervals(vm, hb, coeffs, omega, n_steps, crossings):
     t, on_grid = nodes[order], order < ngrid
     standard = on_grid[:-1] & on_grid[1:]
     width = jnp.where(standard, 0.5 * h, t[1:] - t[:-1])
-    salted, at = _salted(tc, valid, period), jnp.where(valid, tc, 0.0)
     ends = jnp.argsort(order)[ngrid:] - 1  # the interval that ends at each crossing
-    zeros = jnp.zeros((ngrid - 1 + cap, 2 * vm.ndof))
-
-    def saltations(ab, i):  # of the crossings i (they come first), at the intervals they end
-        a, b = _saltation_rank_one(vm, hb, coeffs, omega, at[i], k[i], salted[i], g0[i])
-        j = jnp.where(i < cap, ends[jnp.minimum(i, cap - 1)], ngrid - 1 + cap)  # past the end: dropped
-        return ab[0].at[j].set(a, mode="drop"), ab[1].at[j].set(b, mode="drop")
-
-    return t[:-1], width, standard, _in_chunks(jnp.sum(valid), cap, saltations, (zeros, zeros))
+    return t[:-1], width, standard, _saltations(vm, hb, coeffs, omega, (tc, k, valid, g0), ends, ngrid - 1 + cap)
 
 
 def _own(values, k):
@@ -379,6 +371,22 @@ def _in_chunks(count, n, update, state, size: int = 8):
     size = min(size, n)
     passes = (count + size - 1) // size
     return jax.lax.fori_loop(0, passes, lambda c, st: update(st, c * size + jnp.arange(size)), state)
+
+
+def _saltations(vm, hb, coeffs, omega, crossings, rows, n_rows):
+    """The rank-one saltations ``(a, b)`` ``(n_rows, 2 ndof)`` of the crossings ``(tc, k, valid,
+    g0)`` (time order, valid first), crossing i's in row ``rows[i]``, zero elsewhere; computed
+    `_in_chunks`, only for the chunks that hold crossings."""
+    tc, k, valid, g0 = crossings
+    salted, at, n = _salted(tc, valid, hb.period(omega)), jnp.where(valid, tc, 0.0), rows.shape[0]
+    zeros = jnp.zeros((n_rows, 2 * vm.ndof))
+
+    def update(ab, i):
+        a, b = _saltation_rank_one(vm, hb, coeffs, omega, at[i], k[i], salted[i], g0[i])
+        j = jnp.where(i < n, rows[jnp.minimum(i, n - 1)], n_rows)  # past the end: dropped
+        return ab[0].at[j].set(a, mode="drop"), ab[1].at[j].set(b, mode="drop")
+
+    return _in_chunks(jnp.sum(valid), n, update, (zeros, zeros))
 
 
 def _salted(tc, valid, period):
@@ -538,14 +546,7 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
     tc, k, valid, g0, overflow = _all_switch_crossings(vm, hb, coeffs, omega, n_steps)
     m = jnp.sum(valid)
     last = tc.shape[0] - 1
-    zeros = jnp.zeros((tc.shape[0], 2 * n))
-    salted = _salted(tc, valid, period)
-
-    def saltations(ab, i):  # of the entries i (the crossings come first)
-        a, b = _saltation_rank_one(vm, hb, coeffs, omega, jnp.where(valid, tc, 0.0)[i], k[i], salted[i], g0[i])
-        return ab[0].at[i].set(a, mode="drop"), ab[1].at[i].set(b, mode="drop")
-
-    a, b = _in_chunks(m, n_steps, saltations, (zeros, zeros))
+    a, b = _saltations(vm, hb, coeffs, omega, (tc, k, valid, g0), jnp.arange(tc.shape[0]), tc.shape[0])
 
     def interval(j, p):
         ta = jnp.where(j == 0, 0.0, tc[jnp.maximum(j - 1, 0)])
