@@ -5,9 +5,10 @@ directory (default ``~/.cache/hypoidjax/jax``, or ``$HYPOIDJAX_CACHE_DIR``), low
 thresholds so that CPU entries (compiled in seconds, a few MB) are stored, and checks at once
 whether this machine reuses entries: a tiny probe computation is compiled through the cache;
 when its entry exists from an earlier process but is compiled again, the jax/jaxlib/CPU
-combination rejects cached executables and the status says so. ``HYPOIDJAX_NO_CACHE=1`` or
-``path=False`` leaves the cache off. [`hypoidjax.cache_status`][] reports the hits and
-writes seen so far (from ``jax.monitoring`` events).
+combination rejects cached executables and the status says so. A positive verdict is kept
+(``probe.json``, keyed by the jax and jaxlib versions and the machine), so later runs skip it.
+``HYPOIDJAX_NO_CACHE=1`` or ``path=False`` leaves the cache off. [`hypoidjax.cache_status`][]
+reports the hits and writes seen so far (from ``jax.monitoring`` events).
 
 With the cache on, the continuation's start guess, loop and bifurcation locator are also stored
 as compiled programs (XLA executables, in ``programs/`` of the cache directory), so that a
@@ -60,7 +61,7 @@ def default_cache_dir() -> pathlib.Path:
 
 def _entries(path: pathlib.Path) -> int:
     try:
-        return sum(1 for p in path.iterdir() if p.is_file())
+        return sum(1 for p in path.iterdir() if p.is_file() and p.name != _VERDICT_FILE)
     except OSError:
         return 0
 
@@ -71,10 +72,45 @@ def _probe() -> dict:
     old = jax.config.jax_persistent_cache_min_compile_time_secs
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     try:
-        jax.jit(lambda x: jnp.cos(x) * 3.0 + 0.25).lower(jnp.zeros(7)).compile()
+        jax.jit(lambda x: jnp.cos(x) * 3.0 + 0.25).lower(jax.ShapeDtypeStruct((7,), jnp.float64)).compile()
     finally:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", old)
     return {k: _COUNTS[k] - before[k] for k in _COUNTS}
+
+
+#: The probe's verdict, once positive: `_reuse_key` -> reused.
+_VERDICT_FILE = "probe.json"
+
+
+def _reuse_key() -> str:
+    """What decides whether cached executables are reused: jax, jaxlib and the machine."""
+    import jaxlib
+
+    return f"jax {jax.__version__} jaxlib {jaxlib.__version__} {_machine()}"
+
+
+def _known_reuse(d: pathlib.Path) -> bool:
+    """Whether an earlier run's probe was read back from `d` with this jax, jaxlib and machine.
+
+    The probe's compile and lookup (about 0.07 s, a tenth of a repeated ``hypoidjax frf
+    ch3-baseline``) are then skipped: reuse is a property of that combination, which the key
+    pins. A negative or unknown result is never recorded, so those runs probe again.
+    """
+    import json
+
+    try:
+        return json.loads((d / _VERDICT_FILE).read_text()).get("key") == _reuse_key()
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _record_reuse(d: pathlib.Path) -> None:
+    import json
+
+    try:
+        (d / _VERDICT_FILE).write_text(json.dumps({"key": _reuse_key(), "reused": True}))
+    except OSError:
+        pass
 
 
 def enable_compilation_cache(path=None) -> dict:
@@ -86,8 +122,10 @@ def enable_compilation_cache(path=None) -> dict:
       off, as does the environment variable ``HYPOIDJAX_NO_CACHE=1``.
 
     **Returns:** a dict: `enabled`, `path`, `entries` (files found), `reused` (``True`` when
-    the probe entry was read back, ``False`` when an existing entry was compiled again,
-    ``None`` on the first run in an empty directory) and a one-line `message`.
+    the probe entry was read back, now or by an earlier run with the same jax, jaxlib and
+    machine, which is then not probed again; ``False`` when an existing entry was compiled
+    again, ``None`` on the first run in an empty directory), `probe_s` and a one-line
+    `message`.
     """
     if path is False or os.environ.get("HYPOIDJAX_NO_CACHE", "") not in ("", "0"):
         _STATE.update(enabled=False, path=None)
@@ -112,10 +150,14 @@ def enable_compilation_cache(path=None) -> dict:
     except (ImportError, AttributeError):
         pass
     t0 = time.perf_counter()
-    probe = _probe()
+    verdict = _known_reuse(d)
+    probe = None if verdict else _probe()
     probe_s = time.perf_counter() - t0
-    if probe["hits"]:
+    if verdict:
+        reused, msg = True, f"cache at {d}: {entries} entries, reused (the probe was read back in an earlier run)"
+    elif probe["hits"]:
         reused, msg = True, f"cache at {d}: {entries} entries, reused"
+        _record_reuse(d)
     elif probe["requests"] == 0:
         reused, msg = False, f"cache at {d}: this jax does not use the persistent cache on {jax.default_backend()}"
     elif entries:
@@ -345,22 +387,73 @@ def _executable_blob(compiled) -> bytes | None:
         return None
 
 
+def _scipy_lapack_tables() -> None:
+    """Load scipy's two Cython tables of BLAS/LAPACK function pointers, without `scipy.linalg`.
+
+    jaxlib takes its CPU LAPACK kernels from ``scipy.linalg.cython_blas`` and
+    ``scipy.linalg.cython_lapack``. Importing them by name first imports the package
+    `scipy.linalg`, 0.3-0.4 s of a repeated ``hypoidjax frf ch3-baseline`` (about 3 s), while
+    the two extension modules themselves load in 5 ms. They are loaded here from their files
+    under their own names (a later ``import scipy.linalg`` finds and keeps them); if anything
+    differs from this layout nothing is loaded and jaxlib imports them as usual.
+    """
+    import importlib.machinery
+    import importlib.util
+    import sys
+
+    try:
+        import scipy
+
+        folder = pathlib.Path(scipy.__path__[0]) / "linalg"
+        for name in ("cython_blas", "cython_lapack"):
+            full = f"scipy.linalg.{name}"
+            if full in sys.modules:
+                continue
+            path = next(
+                (
+                    folder / (name + s)
+                    for s in importlib.machinery.EXTENSION_SUFFIXES
+                    if (folder / (name + s)).is_file()
+                ),
+                None,
+            )
+            spec = importlib.util.spec_from_file_location(full, path) if path is not None else None
+            if spec is None or spec.loader is None:
+                return
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+            sys.modules[full] = module
+    except Exception:  # another layout or loader: jaxlib imports them itself
+        return
+
+
 def _load_executable(blob: bytes):
     """The executable of `_executable_blob`, loaded.
 
     jaxlib's LAPACK kernels are loaded first, as lowering a linear solve or an eigenproblem
     would: an executable that was not lowered in this process finds their function pointers
     unset and crashes the process at its first call (measured: a segmentation fault in the ch3
-    continuation loop).
+    continuation loop). Their tables come from `_scipy_lapack_tables`.
     """
     import pickle
 
     from jax._src.lax import linalg
     from jax.experimental import serialize_executable
 
+    _scipy_lapack_tables()
     linalg.initialize_lapack()
     payload, in_tree, out_tree = pickle.loads(blob)
     return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+
+
+def program_stored(name: str, args: tuple) -> bool:
+    """Whether `compiled_program(fn, args, name)` would read its program back (no compile)."""
+    if not (_STATE["enabled"] and _private_hooks()):
+        return False
+    key = _program_key(name, args)
+    if key is None:
+        return False
+    return key in _PROGRAMS or (pathlib.Path(_STATE["path"]) / "programs" / f"{name}-{key}.xla").is_file()
 
 
 def compiled_program(fn, args: tuple, name: str, *, ahead: bool = True):

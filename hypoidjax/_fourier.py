@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._host import device_array
 from ._validation import check_finite
 
 
@@ -86,7 +87,7 @@ class FourierSeries(eqx.Module):
 
     @classmethod
     def constant(cls, value: float) -> "FourierSeries":
-        return cls(jnp.asarray([value], float))
+        return cls(device_array([value]))
 
     @classmethod
     def from_harmonics(cls, mean=0.0, cos=(), sin=()) -> "FourierSeries":
@@ -96,7 +97,7 @@ class FourierSeries(eqx.Module):
         cos += [0.0] * (a - len(cos))
         sin += [0.0] * (a - len(sin))
         c = [mean] + [v for pair in zip(cos, sin) for v in pair]
-        return cls(jnp.asarray(c, float))
+        return cls(device_array(c))
 
     @property
     def n_harmonics(self) -> int:

@@ -114,6 +114,12 @@ def test_compilation_cache_is_written_then_reused_or_says_why_not(tmp_path):
     second = _probe(env)
     assert second["entries"] > 0
     assert second["reused"] is True or "rejects" in second["message"]
+    if second["reused"]:  # the verdict is kept: the next run does not probe, unless its key differs
+        third = _probe(env)
+        assert third["reused"] is True and "earlier run" in third["message"]
+        (tmp_path / "probe.json").write_text(json.dumps({"key": "another jax", "reused": True}))
+        fourth = _probe(env)
+        assert fourth["reused"] is True and "earlier run" not in fourth["message"]
     off = _probe({**env, "HYPOIDJAX_NO_CACHE": "1"})
     assert off["enabled"] is False and "HYPOIDJAX_NO_CACHE" in off["message"]
 

@@ -21,6 +21,7 @@ located between neighbouring points by a second, small compiled function
 import concurrent.futures
 import dataclasses
 import inspect
+import threading
 import time
 
 import equinox as eqx
@@ -29,8 +30,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Complex, Float, Int
 
-from .._cache import compiled_program
+from .._cache import compiled_program, program_stored
 from .._fourier import basis
+from .._host import device_array
 from .._results import RESULTS
 from .._system import AbstractSystem
 from .._validation import check_int
@@ -134,7 +136,7 @@ class Branch(eqx.Module):
     @property
     def ok(self) -> bool:
         """Whether the branch ended successfully (it reached the end of the frequency range)."""
-        return bool(self.result == RESULTS.successful)
+        return bool(np.asarray(self.result._value) == RESULTS.successful._value)
 
     def floquet_unresolved(self) -> np.ndarray:
         """Indices of the points whose Floquet multipliers are NaN although stability was
@@ -576,13 +578,13 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     u = np.concatenate([unknowns, omega[:, None]], axis=1)
     lopts = _locate_opts(hb, opts, omega_tol)
     coarse_tol = max(omega_tol, _COARSE_OMEGA_TOL)
-    coarse_opts = eqx.tree_at(lambda o: o.omega_tol, lopts, jnp.asarray(coarse_tol, float))
+    coarse_opts = eqx.tree_at(lambda o: o.omega_tol, lopts, device_array(coarse_tol))
     fn = _locate_point if locate_fn is None else locate_fn
 
     def locate(a, b, kind, options=lopts) -> BifurcationPoint:
         """The point located between branch points `a` and `b` (recorded at `b`)."""
         ua, ub = jax.device_put((u[a], u[b]))
-        fields, _ = fn(system, hb, ua, ub, jnp.asarray(KINDS.index(kind)), options)
+        fields, _ = fn(system, hb, ua, ub, device_array(KINDS.index(kind), int), options)
         return BifurcationPoint(kind=kind, index=b, **fields)
 
     domega_ds = np.asarray(branch.domega_ds)[:n]
@@ -615,7 +617,7 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     rms = np.asarray(branch.rms)[:n]
     k = int(np.argmax(rms))
     mu_k = np.asarray(branch.multipliers)[k]
-    peak = _point_record(hb, "peak", k, u[k], mu_k, np.nan, True, np.asarray(branch.coeffs[k]), opts.dof)
+    peak = _point_record(hb, "peak", k, u[k], mu_k, np.nan, True, np.asarray(branch.coeffs)[k], opts.dof)
     # The RMS is only piecewise smooth along an AFT branch (samples crossing a kink of the
     # force), so the slope can change sign more than once between two points: take the largest
     # of the grid maximum and the located maxima on both sides of it.
@@ -627,7 +629,7 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     return eqx.tree_at(
         lambda b: (b.label, b.located, b.peak_point),
         branch,
-        (jnp.asarray(label), tuple(located), peak),
+        (device_array(label, int), tuple(located), peak),
         is_leaf=lambda x: x is None,
     )
 
@@ -771,8 +773,9 @@ def timed_continuation(system: AbstractSystem, omega_min: float, omega_max: floa
     The compiled loop and the bifurcation locator are lowered and compiled ahead of time,
     then run once: nothing is solved twice. With the persistent cache
     ([`hypoidjax.enable_compilation_cache`][]) `compile_s` is the time to read the entries back.
-    The locator is compiled (or read back) in a thread while the loop runs (XLA releases the
-    GIL); `compile_s` counts it in full, so `compile_s + solve_s` exceeds the wall time by
+    The locator is compiled (or read back) in a thread (XLA releases the GIL): a stored one
+    is read back beside the loop's program, one to compile is compiled while the loop runs;
+    `compile_s` counts it in full, so `compile_s + solve_s` exceeds the wall time by
     `overlap_s`. (Compiling the two at once instead was slower on 2 cores: 17.8 s against 12.8 s
     cold for the ch3 branch, 62 s against 33 s for the rotor.)
 
@@ -780,7 +783,7 @@ def timed_continuation(system: AbstractSystem, omega_min: float, omega_max: floa
 
     **Returns:** ``(branch, {"compile_s": ..., "solve_s": ..., "locate_s": ..., "overlap_s": ...})``;
     `solve_s` includes `locate_s` (locating the bifurcations after the loop); `overlap_s` is the
-    part of the locator's compile that ran beside the loop.
+    part of the locator's compile (or read) that ran beside the loop's.
     """
     bound = inspect.signature(continuation).bind(system, omega_min, omega_max, **kwargs)
     bound.apply_defaults()
@@ -788,18 +791,26 @@ def timed_continuation(system: AbstractSystem, omega_min: float, omega_max: floa
     return _run(dict(bound.arguments), times), times
 
 
-def _timed_locator(system, args, opts: _Options, omega_tol: float):
-    """The compiled bifurcation locator for this branch and the seconds it took to get it.
-
-    `timed_continuation` calls it in a thread while the loop runs: compiling, and reading an
-    executable back from the store (a deserialisation in XLA, 0.3-1.3 s on this CPU for these
-    programs), release the GIL, as does the loop.
-    """
-    t0 = time.perf_counter()
+def _locator_args(system, args, opts: _Options, omega_tol: float) -> tuple:
+    """The arguments the bifurcation locator of this branch is compiled for."""
     hb = args[1]
     u = jax.device_put(np.zeros(args[5].size + 1))
-    lopts = _locate_opts(hb, opts, omega_tol)
-    fn, _ = compiled_program(_locate_point, (system, hb, u, u, jax.device_put(np.asarray(0)), lopts), "locate")
+    return (system, hb, u, u, jax.device_put(np.asarray(0)), _locate_opts(hb, opts, omega_tol))
+
+
+def _timed_locator(largs: tuple, loop_ready: threading.Event):
+    """The compiled bifurcation locator for arguments `largs` and the seconds it took to get it.
+
+    `timed_continuation` calls it in a thread: compiling, and reading an executable back from
+    the store (a deserialisation in XLA, 0.2-1.3 s on this CPU for these programs), release the
+    GIL, as does the loop. A stored locator is read back at once, beside the loop's own read
+    (the two take 0.20 s together against 0.43 s one after the other); one to compile waits
+    until the loop's program is there (`loop_ready`), so that the two compiles never compete.
+    """
+    t0 = time.perf_counter()
+    if not program_stored("locate", largs):
+        loop_ready.wait()
+    fn, _ = compiled_program(_locate_point, largs, "locate")
     return fn, time.perf_counter() - t0
 
 
@@ -813,10 +824,15 @@ def _run(p: dict, times: dict | None) -> Branch:
         branch = _continue(*args, opts)
     else:
         t0 = time.perf_counter()
-        loop, _ = compiled_program(_continue, (*args, opts), "continue")
-        t1 = time.perf_counter()
+        loop_ready = threading.Event()
         with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="hypoidjax-locator") as pool:
-            pending = pool.submit(_timed_locator, system, args, opts, finish["omega_tol"]) if finish["locate"] else None
+            largs = _locator_args(system, args, opts, finish["omega_tol"])
+            pending = pool.submit(_timed_locator, largs, loop_ready) if finish["locate"] else None
+            try:
+                loop, _ = compiled_program(_continue, (*args, opts), "continue")
+            finally:
+                loop_ready.set()
+            t1 = time.perf_counter()
             branch = jax.block_until_ready(loop(*args, opts))
             t2 = time.perf_counter()
             locate_fn, locator_s = pending.result() if pending is not None else (None, 0.0)
@@ -825,7 +841,7 @@ def _run(p: dict, times: dict | None) -> Branch:
         branch = _locate_all(system, branch, opts, finish["omega_tol"], finish["fold_merge"], locate_fn)
     if times is not None:
         t3 = time.perf_counter()
-        overlap = max(0.0, locator_s - (t2b - t2))  # the locator's time beside the loop's run
+        overlap = max(0.0, locator_s - (t2b - t2))  # the locator's time beside the loop's read and run
         times.update(compile_s=t1 - t0 + locator_s, solve_s=t3 - t1 - (t2b - t2), locate_s=t3 - t2b, overlap_s=overlap)
     if finish["throw"]:
         branch = branch.result.error_if(branch, branch.result != RESULTS.successful)
@@ -876,23 +892,23 @@ def _prepare(
         stability=stability,
         damped_start=damped_start,
         dof=dof,
-        step=jnp.asarray(step, float),
-        min_step=jnp.asarray(min_step, float),
-        max_step=jnp.asarray(max_step, float),
-        max_step_omega=jnp.asarray(max_step_omega, float),
-        tol=jnp.asarray(tol, float),
-        stable_tol=jnp.asarray(stable_tol, float),
-        cos_max_turn=jnp.asarray(np.cos(np.deg2rad(max_turn_deg)), float),
-        turn=jnp.asarray(np.deg2rad(turn_deg), float),
-        max_rel_change=jnp.asarray(max_rel_change, float),
+        step=device_array(step),
+        min_step=device_array(min_step),
+        max_step=device_array(max_step),
+        max_step_omega=device_array(max_step_omega),
+        tol=device_array(tol),
+        stable_tol=device_array(stable_tol),
+        cos_max_turn=device_array(np.cos(np.deg2rad(max_turn_deg))),
+        turn=device_array(np.deg2rad(turn_deg)),
+        max_rel_change=device_array(max_rel_change),
     )
     args = (
         system,
         hb,
-        jnp.asarray(lo),
-        jnp.asarray(hi),
-        jnp.asarray(float(start_omega)),
+        device_array(lo),
+        device_array(hi),
+        device_array(start_omega),
         x0,
-        jnp.asarray(float(direction)),
+        device_array(direction),
     )
     return args, opts

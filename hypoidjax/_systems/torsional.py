@@ -12,9 +12,11 @@ Every parameter series is a periodic function of the mesh phase ``Ω t̃`` with 
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from .._fourier import FourierSeries
+from .._host import host_item
 from .._physics import backlash as backlash
 from .._system import AbstractSystem
 from .._validation import check_finite, check_nonnegative, check_positive
@@ -122,9 +124,9 @@ class TorsionalGearPair(AbstractSystem):
         for name in ("rk", "rda", "rp", "rg"):
             check_positive(w, name, getattr(self, name))
         for name in ("k_d", "k_c", "lam_pd", "lam_pc", "lam_gd", "lam_gc"):
-            check_positive(w, f"{name}[0] (mean)", getattr(self, name).coeffs[0])
+            check_positive(w, f"{name}[0] (mean)", host_item(getattr(self, name).coeffs))
         for name in ("c_d", "c_c"):
-            check_nonnegative(w, f"{name}[0] (mean)", getattr(self, name).coeffs[0])
+            check_nonnegative(w, f"{name}[0] (mean)", host_item(getattr(self, name).coeffs))
         check_finite(w, "side_switch", self.side_switch)
         check_finite(w, "g_switch", self.g_switch)
         check_nonnegative(w, "switch_width", self.switch_width)
@@ -268,7 +270,7 @@ class TorsionalGearPair(AbstractSystem):
         for name in ("Tp", "Tg", "zeta", "eta", "rk", "rda", "rp", "rg", "side_switch", "g_switch", "switch_width"):
             out[name] = float(getattr(self, name))
         for name in ("k_d", "k_c", "c_d", "c_c", "lam_pd", "lam_pc", "lam_gd", "lam_gc", "te"):
-            out[name] = [float(v) for v in getattr(self, name).coeffs]
+            out[name] = np.asarray(getattr(self, name).coeffs, float).tolist()
         if self.scales is not None:
             out["omega_n"] = float(self.scales.omega_n)
             out["backlash"] = float(self.scales.backlash)
