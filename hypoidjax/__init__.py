@@ -1,7 +1,9 @@
 """hypoidjax: differentiable nonlinear dynamics of drivelines with a hypoid gear pair."""
 
+import importlib
 import importlib.metadata
 import os
+from typing import TYPE_CHECKING
 
 
 def _default_xla_flag(name: str, value: str, opt_out: str) -> None:
@@ -186,13 +188,6 @@ from ._solvers.hbm import (
     signal_statistics as signal_statistics,
     solve_hbm as solve_hbm,
 )
-from ._solvers.integrate import (
-    IntegrationOptions as IntegrationOptions,
-    LyapunovResult as LyapunovResult,
-    SteadyState as SteadyState,
-    lyapunov_exponent as lyapunov_exponent,
-    steady_state as steady_state,
-)
 from ._solvers.observables import (
     branch_statistics as branch_statistics,
     observable_statistics as observable_statistics,
@@ -230,14 +225,6 @@ from ._systems.torsional import (
     TorsionalGearPair as TorsionalGearPair,
     backlash as backlash,
 )
-from ._workflows.batch import (
-    batched_continuation as batched_continuation,
-    batched_solve_hbm as batched_solve_hbm,
-    batched_steady_state as batched_steady_state,
-    parameter_grid as parameter_grid,
-    stack_systems as stack_systems,
-    unstack as unstack,
-)
 from ._workflows.design import (
     DesignResult as DesignResult,
     Evaluation as Evaluation,
@@ -250,13 +237,6 @@ from ._workflows.distributed import (
     batch_mesh as batch_mesh,
     initialise_distributed as initialise_distributed,
     sharded_vmap as sharded_vmap,
-)
-
-# Sub-harmonics, existence maps, sweeps
-from ._workflows.existence import (
-    existence_map as existence_map,
-    existence_point as existence_point,
-    period2_branches as period2_branches,
 )
 from ._workflows.sensitivity import (
     PeriodicPoint as PeriodicPoint,
@@ -273,23 +253,104 @@ from ._workflows.sensitivity import (
     signal_samples as signal_samples,
     solve_periodic as solve_periodic,
 )
-from ._workflows.subharmonics import (
-    SubharmonicBranch as SubharmonicBranch,
-    branch_from_state as branch_from_state,
-    embed_coeffs as embed_coeffs,
-    period_doubling_points as period_doubling_points,
-    subharmonic_content as subharmonic_content,
-    switch_at_period_doubling as switch_at_period_doubling,
-    unstable_ranges as unstable_ranges,
-)
-from ._workflows.sweeps import (
-    SweepResult as SweepResult,
-    bifurcation_diagram as bifurcation_diagram,
-    class_changes as class_changes,
-    frequency_grid as frequency_grid,
-    sequential_sweep as sequential_sweep,
-)
 from .presets import PRESETS as PRESETS, preset as preset, preset_names as preset_names
+
+
+# Time integration (diffrax) and the workflows built on it are imported on first use (PEP 562):
+# diffrax's import is about 0.2 s of every process, and `hypoidjax frf` never integrates. The
+# names are public all the same (``hypoidjax.steady_state``, ``from hypoidjax import SweepResult``);
+# the block under TYPE_CHECKING lists them for type checkers and the API reference
+# (tests/test_package.py checks that it and `_LAZY` agree).
+_LAZY = {
+    "_solvers.integrate": (
+        "IntegrationOptions",
+        "LyapunovResult",
+        "SteadyState",
+        "lyapunov_exponent",
+        "steady_state",
+    ),
+    "_workflows.batch": (
+        "batched_continuation",
+        "batched_solve_hbm",
+        "batched_steady_state",
+        "parameter_grid",
+        "stack_systems",
+        "unstack",
+    ),
+    "_workflows.existence": (
+        "existence_map",
+        "existence_point",
+        "period2_branches",
+    ),
+    "_workflows.subharmonics": (
+        "SubharmonicBranch",
+        "branch_from_state",
+        "embed_coeffs",
+        "period_doubling_points",
+        "subharmonic_content",
+        "switch_at_period_doubling",
+        "unstable_ranges",
+    ),
+    "_workflows.sweeps": (
+        "SweepResult",
+        "bifurcation_diagram",
+        "class_changes",
+        "frequency_grid",
+        "sequential_sweep",
+    ),
+}
+_LAZY_MODULE = {name: module for module, names in _LAZY.items() for name in names}
+
+if TYPE_CHECKING:
+    from ._solvers.integrate import (
+        IntegrationOptions as IntegrationOptions,
+        LyapunovResult as LyapunovResult,
+        SteadyState as SteadyState,
+        lyapunov_exponent as lyapunov_exponent,
+        steady_state as steady_state,
+    )
+    from ._workflows.batch import (
+        batched_continuation as batched_continuation,
+        batched_solve_hbm as batched_solve_hbm,
+        batched_steady_state as batched_steady_state,
+        parameter_grid as parameter_grid,
+        stack_systems as stack_systems,
+        unstack as unstack,
+    )
+    from ._workflows.existence import (
+        existence_map as existence_map,
+        existence_point as existence_point,
+        period2_branches as period2_branches,
+    )
+    from ._workflows.subharmonics import (
+        SubharmonicBranch as SubharmonicBranch,
+        branch_from_state as branch_from_state,
+        embed_coeffs as embed_coeffs,
+        period_doubling_points as period_doubling_points,
+        subharmonic_content as subharmonic_content,
+        switch_at_period_doubling as switch_at_period_doubling,
+        unstable_ranges as unstable_ranges,
+    )
+    from ._workflows.sweeps import (
+        SweepResult as SweepResult,
+        bifurcation_diagram as bifurcation_diagram,
+        class_changes as class_changes,
+        frequency_grid as frequency_grid,
+        sequential_sweep as sequential_sweep,
+    )
+
+
+def __getattr__(name: str):
+    module = _LAZY_MODULE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'hypoidjax' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY_MODULE))
 
 
 try:

@@ -1,16 +1,23 @@
-"""Result codes of hypoidjax solvers (extend optimistix's), and their readable messages."""
+"""Result codes of hypoidjax solvers and their readable messages."""
 
+import equinox as eqx
 import numpy as np
-import optimistix as optx
 
 
-class RESULTS(optx.RESULTS):  # pyright: ignore[reportGeneralTypeIssues]
+class RESULTS(eqx.Enumeration):  # pyright: ignore[reportGeneralTypeIssues]
     """Result codes. Items are messages; compare with ``sol.result == RESULTS.successful``.
 
+    The first four have the names (not the integer values) of optimistix's codes for the same
+    outcomes; this enumeration does not extend optimistix's, whose import (with lineax's, 0.2 s)
+    every process would otherwise pay: the solvers that call optimistix import it when they run.
     [`hypoidjax.result_message`][] turns a code (of this or any other `equinox.Enumeration`,
-    e.g. `diffrax.RESULTS`) into its message.
+    e.g. `diffrax.RESULTS` or `optimistix.RESULTS`) into its message.
     """
 
+    successful = ""
+    max_steps_reached = "The maximum number of solver steps was reached. Try increasing `max_steps`."
+    nonlinear_divergence = "Nonlinear solve diverged."
+    nonfinite = "Nonfinite (inf or nan) values detected during solve."
     continuation_step_too_small = (
         "The continuation corrector failed even at the minimum step size; the branch ends at the last converged point."
     )

@@ -39,3 +39,34 @@ def test_known_jaxlib_compares_major_and_minor():
 
     release = ".".join(importlib.metadata.version("jaxlib").split(".")[:2])
     assert _known_jaxlib(release) and not _known_jaxlib("0.0")
+
+
+def test_import_and_the_command_line_leave_diffrax_optimistix_and_scipy_unloaded_until_used():
+    code = (
+        "import sys, hypoidjax, hypoidjax.cli\n"
+        "seen = lambda: [m in sys.modules for m in ('diffrax', 'optimistix', 'lineax', 'scipy.linalg')]\n"
+        "print(*seen()); hypoidjax.steady_state; print(*seen())"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    first, second = (line.split() for line in out.stdout.strip().splitlines()[-2:])
+    assert first == ["False"] * 4 and second[0] == "True"
+
+
+def test_lazy_names_agree_with_their_declaration_and_resolve():
+    import ast
+    import importlib
+    import pathlib
+
+    import hypoidjax
+
+    tree = ast.parse(pathlib.Path(hypoidjax.__file__).read_text())
+    guarded = next(n for n in tree.body if isinstance(n, ast.If) and getattr(n.test, "id", "") == "TYPE_CHECKING")
+    declared = {(node.module, a.name) for node in guarded.body for a in node.names}
+    lazy = {(module, name) for module, names in hypoidjax._LAZY.items() for name in names}
+    assert declared == lazy
+    for module, name in sorted(lazy):
+        assert getattr(hypoidjax, name) is getattr(importlib.import_module(f"hypoidjax.{module}"), name)
+        assert name in dir(hypoidjax)
+    with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
+        hypoidjax.not_a_name  # noqa: B018

@@ -1,6 +1,7 @@
 """MkDocs hook: fill the API reference pages with every public name of `hypoidjax`.
 
-The public API is what ``hypoidjax/__init__.py`` re-exports (``from .mod import Name as Name``).
+The public API is what ``hypoidjax/__init__.py`` re-exports (``from .mod import Name as Name``,
+at the top level or, for the names imported on first use, under ``if TYPE_CHECKING:``).
 Each page of `GROUPS` lists the names imported from the modules under its prefixes; the page
 ``api/other.md`` gets the rest, so a new export always appears somewhere. A page asks for its
 names with the marker ``<!-- api-members -->``; ``<!-- api-members hypoidjax.io -->`` lists
@@ -30,7 +31,10 @@ def public_names(package: str = "hypoidjax") -> dict[str, str]:
     """Re-exported name of `package` -> the module (relative, dotted) it comes from, in file order."""
     init = ROOT.joinpath(*package.split("."), "__init__.py")
     out = {}
-    for node in ast.parse(init.read_text()).body:
+    body = ast.parse(init.read_text()).body
+    # names imported on first use are declared under ``if TYPE_CHECKING:`` (same form)
+    guarded = [n for n in body if isinstance(n, ast.If) and getattr(n.test, "id", "") == "TYPE_CHECKING"]
+    for node in body + [m for g in guarded for m in g.body]:
         if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
             for a in node.names:
                 if a.asname == a.name and not a.name.startswith("_"):

@@ -15,7 +15,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, Float, Int
 
 from .._fourier import basis, derivative_matrix, n_coeffs
@@ -284,6 +283,8 @@ def solve_hbm(
     ``100 atol`` and finite, and, for a system with rigid modes, the mean load along them
     (`hb.rigid_load`, the equations the gauge replaces) is below ``100 atol`` too.
     """
+    import optimistix as optx  # here: `import hypoidjax` does not pay for it
+
     check_excitation_periodic("solve_hbm", system)
     system = system.frozen()
     omega = jnp.asarray(omega, float)

@@ -1,11 +1,14 @@
-"""Time-integration options shared by ``sweep`` and ``simulate`` (the ``[integration]`` table)."""
+"""Time-integration options shared by ``sweep`` and ``simulate`` (the ``[integration]`` table).
+
+The integrator (diffrax) is imported where a command integrates, not when the command line is
+built: ``hypoidjax frf`` never integrates.
+"""
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 
 from .._solvers.analysis import detect_period, impact_class
-from .._solvers.integrate import initial_state, integrate_steady_state, kernel_options
 from .._solvers.observables import record_statistics
 from ._common import add_table_arguments, half_backlash, table_values
 
@@ -61,6 +64,8 @@ def observed_steady_state(system, omega, y0, options):
     system has no ``mesh`` component); ``(n_record, 2)``: δ - e0 [m] and its rate [m/s] at
     mesh phase 0 of every recorded period.
     """
+    from .._solvers.integrate import initial_state, kernel_options
+
     y0 = initial_state(system, y0)
     n_transient = jnp.asarray(options.n_transient, float)
     return _observed(system, jnp.asarray(omega, float), y0, n_transient, kernel_options(options))
@@ -84,6 +89,8 @@ def observable_signals(system, state):
 
 @eqx.filter_jit
 def _observed(system, omega, y0, n_transient, options):
+    from .._solvers.integrate import integrate_steady_state
+
     ss = integrate_steady_state(system, omega, y0, n_transient, options)
     obs, rate = jax.vmap(lambda t, y: _deflection_rate(system, t, y, omega))(ss.t[:: ss.samples_per_period], ss.strobe)
     poincare = jnp.stack([obs["mesh_deflection"], rate], axis=1)
