@@ -3,9 +3,9 @@
 Each run is a fresh process with its own cache folder (``HYPOIDJAX_CACHE_DIR``): the first
 pays tracing and compilation, later ones read the stored executables back. Alternating runs
 with ``HYPOIDJAX_FULL_EXIT=1`` measure the interpreter teardown the command skips. The floor
-is ``python -c "import hypoidjax"`` plus the time matplotlib takes to import, measured in the
-same run; the load average is printed beside them (this machine is shared: compare the
-ratios).
+is ``python -c "import hypoidjax"`` plus the matplotlib modules the command draws with (its
+figure and Agg canvas, not pyplot), measured in the same run; the load average is printed
+beside them (this machine is shared: compare the ratios).
 
     python benchmarks/bench_cli.py [--repeats 3]
 """
@@ -36,7 +36,8 @@ def main():
         # the interpreter teardown the command skips, measured by alternating runs
         full_env = {**env, "HYPOIDJAX_FULL_EXIT": "1"}
         pairs = [(wall(frf, env), wall(frf, full_env)) for _ in range(args.repeats)]
-        floor = min(wall([sys.executable, "-c", "import hypoidjax, matplotlib.pyplot"], env) for _ in range(2))
+        mpl = "import hypoidjax, matplotlib.figure, matplotlib.backends.backend_agg"
+        floor = min(wall([sys.executable, "-c", mpl], env) for _ in range(2))
     print(f"load average {os.getloadavg()[0]:.1f}")
     print(f"hypoidjax frf ch3-baseline: cold {runs[0]:.2f} s, repeated {', '.join(f'{r:.2f}' for r in runs[1:])} s")
     print(f"import floor (hypoidjax + matplotlib): {floor:.2f} s")
@@ -47,6 +48,7 @@ def main():
     )
     best = min(runs[1:])
     print(f"repeated / cold: {best / runs[0]:.2f}; repeated - import floor: {best - floor:.2f} s")
+    print(f"target: repeated <= 2.5 s (best {best:.2f} s)")
 
 
 if __name__ == "__main__":
