@@ -34,6 +34,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Complex, Float
 
 from .._fourier import basis
+from .._host import device_array
 from .floquet import default_floquet_steps, monodromy, system_multipliers
 
 
@@ -423,8 +424,8 @@ def locate_options(
         dof=dof,
         newton_steps=newton_steps,
         max_iterations=max_iterations,
-        tol=jnp.asarray(tol, float),
-        omega_tol=jnp.asarray(omega_tol, float),
+        tol=device_array(tol),
+        omega_tol=device_array(omega_tol),
     )
 
 

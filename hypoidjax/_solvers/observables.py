@@ -97,7 +97,8 @@ def branch_statistics(system: AbstractSystem, branch, *, n_samples: int | None =
     from .._cache import compiled_program
 
     n = int(branch.n_points)
-    args = (system, branch.hb, branch.coeffs[:n], branch.omega[:n], n_samples, observables)
+    coeffs, omega = jax.device_put((np.asarray(branch.coeffs)[:n], np.asarray(branch.omega)[:n]))  # no eager slices
+    args = (system, branch.hb, coeffs, omega, n_samples, observables)
     call, _ = compiled_program(_branch_stats, args, "statistics", ahead=False)  # a repeated CLI run reads it back
     return jax.tree.map(np.asarray, call(*args))
 

@@ -36,10 +36,11 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .. import _linalg
+from .._host import array_module, float_array
 from .._system import AbstractSystem, LinearStructure
 
 
-_arr = lambda a: jnp.asarray(a, float)
+_arr = float_array
 
 
 class AbstractComponent(eqx.Module):
@@ -152,12 +153,14 @@ class Scaling(eqx.Module):
         return self.time**2 / (self.mass * self.length**2)
 
     def hz_to_omega(self, hz):
-        """Excitation frequency [Hz] → internal Ω."""
-        return 2 * jnp.pi * _arr(hz) * self.time
+        """Excitation frequency [Hz] → internal Ω (NumPy for concrete values, else traced)."""
+        xp = array_module(hz, self.time)
+        return 2 * np.pi * xp.asarray(hz, float) * xp.asarray(self.time)
 
     def omega_to_hz(self, omega):
-        """Internal Ω → excitation frequency [Hz]."""
-        return _arr(omega) / (2 * jnp.pi * self.time)
+        """Internal Ω → excitation frequency [Hz] (NumPy for concrete values, else traced)."""
+        xp = array_module(omega, self.time)
+        return xp.asarray(omega, float) / (2 * np.pi * xp.asarray(self.time))
 
 
 def _check_maps(components, dof_maps, ndof):

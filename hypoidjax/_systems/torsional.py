@@ -16,13 +16,13 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._fourier import FourierSeries
-from .._host import host_item
+from .._host import array_module, float_array, host_item
 from .._physics import backlash as backlash
 from .._system import AbstractSystem
 from .._validation import check_finite, check_nonnegative, check_positive
 
 
-_arr = lambda a: jnp.asarray(a, float)
+_arr = float_array
 
 
 def _series(x) -> FourierSeries:
@@ -43,11 +43,14 @@ class DimensionalScales(eqx.Module):
     backlash: Float[Array, ""] = eqx.field(converter=_arr)
 
     def omega_to_hz(self, omega):
-        """Dimensionless mesh frequency Ω → mesh frequency [Hz]."""
-        return omega * self.omega_n / (2 * jnp.pi)
+        """Dimensionless mesh frequency Ω → mesh frequency [Hz] (NumPy for concrete values)."""
+        xp = array_module(omega, self.omega_n)
+        return xp.asarray(omega, float) * xp.asarray(self.omega_n) / (2 * np.pi)
 
     def hz_to_omega(self, hz):
-        return 2 * jnp.pi * hz / self.omega_n
+        """Mesh frequency [Hz] → Ω (NumPy for concrete values)."""
+        xp = array_module(hz, self.omega_n)
+        return 2 * np.pi * xp.asarray(hz, float) / xp.asarray(self.omega_n)
 
     def x_to_um(self, x):
         """Dimensionless displacement x̃ → dynamic transmission error [µm]."""

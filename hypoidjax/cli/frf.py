@@ -190,13 +190,14 @@ def run_frf(spec: str, out, *, given: dict | None = None, cache: dict | None = N
     if note:
         record["note"] = note
     unresolved = branch.floquet_unresolved()
+    omega = np.asarray(branch.omega)  # read on the host: no eager device indexing
     if unresolved.size:  # stable = False there by default, not by analysis
-        record["floquet_unresolved_omega"] = [float(branch.omega[i]) for i in unresolved]
+        record["floquet_unresolved_omega"] = [float(omega[i]) for i in unresolved]
     if stats is not None and "mesh_force" in stats and len(branch):
         i = int(np.argmax(stats["mesh_force"]["rms"]))
         record["peak_dynamic_mesh_force"] = {
-            "omega": float(branch.omega[i]),
-            "mesh_frequency_hz": float(to_hz(branch.omega[i])) if to_hz else None,
+            "omega": float(omega[i]),
+            "mesh_frequency_hz": float(to_hz(omega[i])) if to_hz else None,
             "dynamic_mesh_force_N": float(stats["mesh_force"]["rms"][i]),
         }
     write_json(out / "run.json", record)
