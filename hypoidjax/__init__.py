@@ -260,7 +260,7 @@ from .presets import PRESETS as PRESETS, preset as preset, preset_names as prese
 # diffrax's import is about 0.2 s of every process, and `hypoidjax frf` never integrates. The
 # names are public all the same (``hypoidjax.steady_state``, ``from hypoidjax import SweepResult``);
 # the block under TYPE_CHECKING lists them for type checkers and the API reference
-# (tests/test_package.py checks that it and `_LAZY` agree).
+# (tests/test_process_settings.py checks that it and `_LAZY` agree).
 _LAZY = {
     "_solvers.integrate": (
         "IntegrationOptions",
