@@ -446,16 +446,6 @@ def _load_executable(blob: bytes):
     return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
 
 
-def program_stored(name: str, args: tuple) -> bool:
-    """Whether `compiled_program(fn, args, name)` would read its program back (no compile)."""
-    if not (_STATE["enabled"] and _private_hooks()):
-        return False
-    key = _program_key(name, args)
-    if key is None:
-        return False
-    return key in _PROGRAMS or (pathlib.Path(_STATE["path"]) / "programs" / f"{name}-{key}.xla").is_file()
-
-
 def compiled_program(fn, args: tuple, name: str, *, ahead: bool = True):
     """`fn` (an `eqx.filter_jit` function) compiled for `args`, through the program store when on.
 

@@ -21,7 +21,6 @@ located between neighbouring points by a second, small compiled function
 import concurrent.futures
 import dataclasses
 import inspect
-import threading
 import time
 
 import equinox as eqx
@@ -30,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Complex, Float, Int
 
-from .._cache import compiled_program, program_stored
+from .._cache import compiled_program
 from .._fourier import basis
 from .._host import device_array
 from .._results import RESULTS
@@ -773,11 +772,13 @@ def timed_continuation(system: AbstractSystem, omega_min: float, omega_max: floa
     The compiled loop and the bifurcation locator are lowered and compiled ahead of time,
     then run once: nothing is solved twice. With the persistent cache
     ([`hypoidjax.enable_compilation_cache`][]) `compile_s` is the time to read the entries back.
-    The locator is compiled (or read back) in a thread (XLA releases the GIL): a stored one
-    is read back beside the loop's program, one to compile is compiled while the loop runs;
-    `compile_s` counts it in full, so `compile_s + solve_s` exceeds the wall time by
-    `overlap_s`. (Compiling the two at once instead was slower on 2 cores: 17.8 s against 12.8 s
-    cold for the ch3 branch, 62 s against 33 s for the rotor.)
+    The locator is compiled (or read back) in a thread beside the loop's program (XLA releases
+    the GIL); `compile_s` counts both in full, so `compile_s + solve_s` exceeds the wall time
+    by `overlap_s`. Both at once against one after the other, cold, in process, on 2 cores
+    (alternating runs): ch3 R = 16 12.3-13.8 s against 15.7-16.6 s; the light rotor 23.5-37.1 s
+    against 24.5-38.0 s (equal within the noise); stored programs read back 0.20 s against
+    0.43 s. (Before the locator's program was halved and XLA's fusion emitters were turned off,
+    both at once was slower: 17.8 s against 12.8 s for ch3, 62 s against 33 s for the rotor.)
 
     **Arguments:** as [`hypoidjax.continuation`][].
 
@@ -798,18 +799,11 @@ def _locator_args(system, args, opts: _Options, omega_tol: float) -> tuple:
     return (system, hb, u, u, jax.device_put(np.asarray(0)), _locate_opts(hb, opts, omega_tol))
 
 
-def _timed_locator(largs: tuple, loop_ready: threading.Event):
-    """The compiled bifurcation locator for arguments `largs` and the seconds it took to get it.
-
-    `timed_continuation` calls it in a thread: compiling, and reading an executable back from
-    the store (a deserialisation in XLA, 0.2-1.3 s on this CPU for these programs), release the
-    GIL, as does the loop. A stored locator is read back at once, beside the loop's own read
-    (the two take 0.20 s together against 0.43 s one after the other); one to compile waits
-    until the loop's program is there (`loop_ready`), so that the two compiles never compete.
-    """
+def _timed_locator(largs: tuple):
+    """The compiled bifurcation locator for arguments `largs` and the seconds it took to get it
+    (compiled, or read back from the store: a deserialisation in XLA, 0.2-1.3 s on this CPU for
+    these programs; both release the GIL)."""
     t0 = time.perf_counter()
-    if not program_stored("locate", largs):
-        loop_ready.wait()
     fn, _ = compiled_program(_locate_point, largs, "locate")
     return fn, time.perf_counter() - t0
 
@@ -824,14 +818,10 @@ def _run(p: dict, times: dict | None) -> Branch:
         branch = _continue(*args, opts)
     else:
         t0 = time.perf_counter()
-        loop_ready = threading.Event()
         with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="hypoidjax-locator") as pool:
             largs = _locator_args(system, args, opts, finish["omega_tol"])
-            pending = pool.submit(_timed_locator, largs, loop_ready) if finish["locate"] else None
-            try:
-                loop, _ = compiled_program(_continue, (*args, opts), "continue")
-            finally:
-                loop_ready.set()
+            pending = pool.submit(_timed_locator, largs) if finish["locate"] else None
+            loop, _ = compiled_program(_continue, (*args, opts), "continue")
             t1 = time.perf_counter()
             branch = jax.block_until_ready(loop(*args, opts))
             t2 = time.perf_counter()
@@ -841,7 +831,7 @@ def _run(p: dict, times: dict | None) -> Branch:
         branch = _locate_all(system, branch, opts, finish["omega_tol"], finish["fold_merge"], locate_fn)
     if times is not None:
         t3 = time.perf_counter()
-        overlap = max(0.0, locator_s - (t2b - t2))  # the locator's time beside the loop's read and run
+        overlap = max(0.0, locator_s - (t2b - t2))  # the locator's time beside the loop's compile and run
         times.update(compile_s=t1 - t0 + locator_s, solve_s=t3 - t1 - (t2b - t2), locate_s=t3 - t2b, overlap_s=overlap)
     if finish["throw"]:
         branch = branch.result.error_if(branch, branch.result != RESULTS.successful)
