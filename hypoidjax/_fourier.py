@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._host import device_array
+from ._host import float_array
 from ._validation import check_finite
 
 
@@ -75,7 +75,7 @@ class FourierSeries(eqx.Module):
     - `coeffs`: ``[mean, cos 1, sin 1, ..., cos A, sin A]`` in the signal's own unit.
     """
 
-    coeffs: Float[Array, " ncoeff"] = eqx.field(converter=lambda c: jnp.asarray(c, float))
+    coeffs: Float[Array, " ncoeff"] = eqx.field(converter=float_array)
 
     def __check_init__(self):
         if self.coeffs.ndim != 1 or self.coeffs.shape[0] % 2 != 1:
@@ -87,7 +87,7 @@ class FourierSeries(eqx.Module):
 
     @classmethod
     def constant(cls, value: float) -> "FourierSeries":
-        return cls(device_array([value]))
+        return cls([value])
 
     @classmethod
     def from_harmonics(cls, mean=0.0, cos=(), sin=()) -> "FourierSeries":
@@ -97,7 +97,7 @@ class FourierSeries(eqx.Module):
         cos += [0.0] * (a - len(cos))
         sin += [0.0] * (a - len(sin))
         c = [mean] + [v for pair in zip(cos, sin) for v in pair]
-        return cls(device_array(c))
+        return cls(c)
 
     @property
     def n_harmonics(self) -> int:
