@@ -42,7 +42,7 @@ from .._cache import eval_shape_memo
 from .._fourier import derivative_matrix
 from .._spectral import _gram_schmidt, harmonic_compliance
 from .._system import AbstractSystem
-from .hbm import HarmonicBalance
+from .hbm import HarmonicBalance, _sandwich
 
 
 def _orthonormal(phi):
@@ -257,7 +257,7 @@ class CondensedHarmonicBalance(eqx.Module):
         t, z, zd = self._reduced_samples(system, x, omega)
         gz, gzd = jax.vmap(jax.jacfwd(system.reduced_force, argnums=(1, 2)), in_axes=(0, 0, 0, None))(t, z, zd, omega)
         p = aft.analysis()
-        jg = jnp.einsum("rt,tij,ts->risj", p, gz, e) + jnp.einsum("rt,tij,ts->risj", p, gzd, e1)  # dG/dZ
+        jg = _sandwich(p, gz, e, gzd, e1)  # dG/dZ
         b = system.structure().basis
         g0, gr = _to_blocks(jg)  # (m, ncoeff, m), (R, 2m, ncoeff, m)
         z0 = b.T @ comp.hb0 @ g0.reshape(g0.shape[0], -1)

@@ -134,23 +134,19 @@ class HarmonicBalance(eqx.Module):
     def linearise(self, system: AbstractSystem, coeffs, omega):
         """Flattened residual and its Jacobian ``(R, ∂R/∂X, ∂R/∂Ω)`` in one pass.
 
-        Structured AFT form, ``∂R/∂X = P (M ⊗ E'' - ∂F/∂q E - ∂F/∂q' E')`` with the per-sample
-        force Jacobians from autodiff (``2 ndof`` forward passes instead of ``N``), equal to
-        ``jax.jacfwd`` of the residual to rounding (tested). ``∂R/∂Ω`` is one JVP.
+        Structured AFT form: with ``P E = I`` on the R harmonics (``n > 2R``),
+        ``∂R/∂X = w² D² ⊗ M - P (∂F/∂q E + w ∂F/∂q' E D)``, with the per-sample force
+        Jacobians from autodiff (``2 ndof`` forward passes instead of ``N``) and one product
+        with the DFT for both force terms; equal to ``jax.jacfwd`` of the residual to rounding
+        (tested). ``∂R/∂Ω`` is one JVP.
         """
         e = self.synthesis()
-        d = jnp.asarray(derivative_matrix(self.n_harmonics))
+        d = derivative_matrix(self.n_harmonics)
         w = self.fundamental(omega)
         t, q, v, _ = self.states(coeffs, omega)
         fq, fv = jax.vmap(jax.jacfwd(system.force, argnums=(1, 2)), in_axes=(0, 0, 0, None))(t, q, v, omega)
-        p = self.analysis()
-        e1 = w * (e @ d)
-        e2 = w**2 * (e @ (d @ d))
-        m = system.mass_matrix()
-        jx = (
-            jnp.einsum("rt,ts,ij->risj", p, e2, m)
-            - jnp.einsum("rt,tij,ts->risj", p, fq, e)
-            - jnp.einsum("rt,tij,ts->risj", p, fv, e1)
+        jx = w**2 * jnp.einsum("rs,ij->risj", jnp.asarray(d @ d), system.mass_matrix()) - _sandwich(
+            self.analysis(), fq, e, w * fv, e @ jnp.asarray(d)
         )
         phi = rigid_basis(system)
         if phi.shape[1] > 0:
@@ -179,6 +175,21 @@ class HarmonicBalance(eqx.Module):
         """The unknowns from all DOFs' coefficients (the identity here)."""
         del system, omega
         return coeffs
+
+
+def _sandwich(p, a, e, b, f):
+    """``Σ_t P[r, t] (A[t, i, j] E[t, s] + B[t, i, j] F[t, s])`` as ``(r, i, s, j)``.
+
+    The two per-sample Jacobian terms of the AFT Jacobian in one product with the DFT ``P``
+    (one ``(ncoeff, n) @ (n, ·)`` matrix product instead of two three-operand contractions)
+    for up to 2 coordinates: for the pair at R = 16 2.4x faster, the rotor's 2 condensed
+    coordinates 1.15x; for 14 DOFs the two contractions are 2.5x faster, and are kept.
+    """
+    n, k = a.shape[0], a.shape[1]
+    if k > 2:
+        return jnp.einsum("rt,tij,ts->risj", p, a, e) + jnp.einsum("rt,tij,ts->risj", p, b, f)
+    wt = a[:, :, None, :] * e[:, None, :, None] + b[:, :, None, :] * f[:, None, :, None]
+    return (p @ wt.reshape(n, -1)).reshape(p.shape[0], k, e.shape[1], a.shape[2])
 
 
 def rigid_basis(system: AbstractSystem) -> Float[Array, "ndof k"]:
