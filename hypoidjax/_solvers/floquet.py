@@ -106,17 +106,52 @@ def _ordered_product(mats):
     return mats[0]
 
 
-def _magnus4(system, t0, h, coeffs, hb, omega):
-    """Fourth-order Magnus exponents of the steps ``[t0, t0 + h]`` (arrays of steps)."""
-    g = np.sqrt(3.0) / 6.0
-    t = t0[:, None] + h[:, None] * jnp.asarray([0.5 - g, 0.5 + g])[None, :]
-    q, v = _state(hb, coeffs, omega, t.ravel())
+def _magnus4(system, t0, h, coeffs, hb, omega, grid: int | None = None, standard=None):
+    """Fourth-order Magnus exponents of the steps ``[t0, t0 + h]`` (arrays of steps).
+
+    With `grid` (a static count of equal steps per period), intervals that are steps of that
+    grid (all of them when `standard` is None, else where `standard` is True) take the
+    solution at their Gauss points from a constant basis; only the others evaluate the
+    trigonometric basis (`_gauss_states`).
+    """
+    t = t0[:, None] + h[:, None] * jnp.asarray(_GAUSS)[None, :]
+    q, v = _gauss_states(hb, coeffs, omega, t, grid, standard)
     a = jax.vmap(_jacobian_matrix, in_axes=(None, 0, 0, 0, None))(system, t.ravel(), q, v, omega)
     a = a.reshape(t.shape[0], 2, *a.shape[1:])
     a1, a2 = a[:, 0], a[:, 1]
     comm = a1 @ a2 - a2 @ a1
     hh = h[:, None, None]
     return 0.5 * hh * (a1 + a2) - (np.sqrt(3.0) / 12.0) * hh**2 * comm
+
+
+def _gauss_states(hb, coeffs, omega, t, grid, standard):
+    """``(q, q')`` ``(2 k, ndof)`` at the Gauss instants `t` ``(k, 2)`` of k intervals.
+
+    Without `grid`, by the trigonometric basis at every instant. With it, the Gauss points of
+    the `grid` equal steps of the period are constant phases (one constant basis, no
+    trigonometry); the intervals that are not grid steps (``~standard``: those cut at a switch
+    crossing, a few per period) are evaluated by the trigonometric basis, 8 at a time
+    (`_in_chunks`). The trigonometric basis is most of a monodromy's cost otherwise.
+    """
+    if grid is None:
+        return _state(hb, coeffs, omega, t.ravel())
+    phases = 2 * np.pi * (np.arange(grid)[:, None] + np.asarray(_GAUSS)[None, :]) / grid
+    qg, vg = _state_at_phases(hb, coeffs, omega, phases.ravel())
+    if standard is None:
+        return qg, vg
+    k, nd = t.shape[0], qg.shape[-1]
+    j = jnp.clip(jnp.round(t[:, 0] / (hb.period(omega) / grid) - _GAUSS[0]).astype(int), 0, grid - 1)
+    qg, vg = qg.reshape(grid, 2, nd)[j], vg.reshape(grid, 2, nd)[j]
+    (rows,) = jnp.nonzero(~standard, size=k, fill_value=k)
+
+    def update(qv, i):
+        r = rows[jnp.minimum(i, k - 1)]
+        qi, vi = _state(hb, coeffs, omega, t[jnp.minimum(r, k - 1)].ravel())
+        r = jnp.where(i < k, r, k)  # past the end: dropped
+        return qv[0].at[r].set(qi.reshape(-1, 2, nd), mode="drop"), qv[1].at[r].set(vi.reshape(-1, 2, nd), mode="drop")
+
+    q, v = _in_chunks(jnp.sum(~standard), k, update, (qg, vg))
+    return q.reshape(2 * k, nd), v.reshape(2 * k, nd)
 
 
 def _state(hb, coeffs, omega, t):
@@ -435,12 +470,13 @@ def _dense_monodromy(vm, hb, coeffs, omega, n_steps):
     h = period / n_steps
     t0 = jnp.arange(n_steps) * h
     if n_switches(vm) == 0:
-        props = expm_batch(_magnus4(vm, t0, jnp.full(n_steps, h), coeffs, hb, omega))
+        props = expm_batch(_magnus4(vm, t0, jnp.full(n_steps, h), coeffs, hb, omega, n_steps))
         return _ordered_product(props)
 
     def propagate(start, width, standard, saltation):
-        del standard
-        props = expm_batch(_magnus4(vm, start, width, coeffs, hb, omega))
+        # The smooth period's half-steps are all grid steps, in order: no trigonometry.
+        std = None if saltation is None else standard
+        props = expm_batch(_magnus4(vm, start, width, coeffs, hb, omega, 2 * n_steps, std))
         if saltation is not None:
             a, b = saltation
             props = props + a[:, :, None] * (b[:, None, :] @ props)  # (I + a bᵀ) P
