@@ -351,13 +351,9 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
         w_new = u_new[-1]
         outside = ~first & ~final & ((w_new > omega_max) | (w_new < omega_min))
 
+        small = {k: v for k, v in st.items() if k != "bufs"}
+
         def accept(_):
-            b = st["bufs"]
-            new_bufs = dict(
-                u=b["u"].at[i].set(u_new),
-                it=b["it"].at[i].set(iters),
-                ds=b["ds"].at[i].set(tau_new[-1]),
-            )
             h_new = jnp.where(
                 first,
                 opts.step,
@@ -374,12 +370,11 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
                 force_final=jnp.asarray(False),
                 done=done,
                 result=res,
-                bufs=new_bufs,
             )
 
         def overshoot(_):
             # The corrector crossed the bound: redo this step as the final one.
-            return st | dict(force_final=jnp.asarray(True))
+            return small | dict(force_final=jnp.asarray(True))
 
         def reject(_):
             h_new = 0.5 * h_use
@@ -389,10 +384,19 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
                 RESULTS.start_failed,
                 RESULTS.where(done, RESULTS.continuation_step_too_small, RESULTS.successful),
             )
-            return st | dict(h=h_new, force_final=jnp.asarray(False), done=done, result=res)
+            return small | dict(h=h_new, force_final=jnp.asarray(False), done=done, result=res)
 
         branch_index = jnp.where(ok, jnp.where(outside, 1, 0), 2)
-        return jax.lax.switch(branch_index, (accept, overshoot, reject), None)
+        # The buffers are written outside the conditional (row p, past the end, is dropped):
+        # passed through its branches they were copied on every step (2 x 0.5 MB at 2000 points).
+        row = jnp.where(branch_index == 0, i, p)
+        b = st["bufs"]
+        bufs = dict(
+            u=b["u"].at[row].set(u_new, mode="drop"),
+            it=b["it"].at[row].set(iters, mode="drop"),
+            ds=b["ds"].at[row].set(tau_new[-1], mode="drop"),
+        )
+        return jax.lax.switch(branch_index, (accept, overshoot, reject), None) | dict(bufs=bufs)
 
     st = jax.lax.while_loop(lambda st: ~st["done"], body, state)
     bufs = st["bufs"] | dict(mu=_branch_multipliers(system, hb, st["bufs"]["u"], st["i"], shape, n_mu, opts))
