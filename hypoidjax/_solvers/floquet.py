@@ -142,7 +142,9 @@ def _gauss_states(hb, coeffs, omega, t, grid, standard):
     k, nd = t.shape[0], qg.shape[-1]
     j = jnp.clip(jnp.round(t[:, 0] / (hb.period(omega) / grid) - _GAUSS[0]).astype(int), 0, grid - 1)
     qg, vg = qg.reshape(grid, 2, nd)[j], vg.reshape(grid, 2, nd)[j]
-    (rows,) = jnp.nonzero(~standard, size=k, fill_value=k)
+    # Zero-width intervals (the padding at T) have a zero exponent whatever the state.
+    cut = ~standard & (t[:, 1] > t[:, 0])
+    (rows,) = jnp.nonzero(cut, size=k, fill_value=k)
 
     def update(qv, i):
         r = rows[jnp.minimum(i, k - 1)]
@@ -150,7 +152,7 @@ def _gauss_states(hb, coeffs, omega, t, grid, standard):
         r = jnp.where(i < k, r, k)  # past the end: dropped
         return qv[0].at[r].set(qi.reshape(-1, 2, nd), mode="drop"), qv[1].at[r].set(vi.reshape(-1, 2, nd), mode="drop")
 
-    q, v = _in_chunks(jnp.sum(~standard), k, update, (qg, vg))
+    q, v = _in_chunks(jnp.sum(cut), k, update, (qg, vg))
     return q.reshape(2 * k, nd), v.reshape(2 * k, nd)
 
 
