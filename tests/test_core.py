@@ -460,3 +460,26 @@ def test_the_rigid_mode_complement_is_an_orthonormal_basis_of_the_rest():
         assert q.shape == (m, m - j)
         np.testing.assert_allclose(q.T @ q, np.eye(m - j), rtol=0, atol=1e-14)
         np.testing.assert_allclose(q.T @ u, 0.0, rtol=0, atol=1e-14)
+
+
+def test_gauss_states_from_the_grid_equal_the_trigonometric_basis(baseline_branch):
+    """The dense Magnus path takes the Gauss points of grid half-steps from a constant basis
+    and evaluates the trigonometric basis only on intervals cut at a crossing: at an impacting
+    point (8 crossings) every interval's state must equal the direct evaluation."""
+    from hypoidjax._solvers import floquet as F
+
+    p = hj.preset("ch3-baseline").variational_model()
+    b = baseline_branch
+    d = b.to_numpy()
+    i = int(np.argmax(d["rms"]))
+    c, w, hb, n_steps = jnp.asarray(d["coeffs"][i]), jnp.asarray(d["omega"][i]), b.hb, 64
+    crossings = F._all_switch_crossings(p, hb, c, w, n_steps)
+    assert int(jnp.sum(crossings[2])) >= 4
+    start, width, standard, _ = F._switch_intervals(p, hb, c, w, n_steps, crossings)
+    assert 0 < int(jnp.sum(~standard & (width > 0))) < standard.shape[0]
+    t = start[:, None] + width[:, None] * jnp.asarray(F._GAUSS)[None, :]
+    q, v = F._gauss_states(hb, c, w, t, 2 * n_steps, standard)
+    q_ref, v_ref = F._state(hb, c, w, t.ravel())
+    cut = np.repeat(np.asarray(width > 0), 2)  # zero-width padding: its state is never used
+    assert np.allclose(np.asarray(q)[cut], np.asarray(q_ref)[cut], rtol=0, atol=1e-12)
+    assert np.allclose(np.asarray(v)[cut], np.asarray(v_ref)[cut], rtol=0, atol=1e-11)
