@@ -65,9 +65,19 @@ def test_lyapunov_stable_negative_chaotic_positive(ch4_states):
 def test_chaotic_spectrum_concentrated_at_omega_and_half(ch4_states):
     # Text: Ω = 1.18 is chaotic with its spectrum concentrated at Ω and Ω/2.
     _, states = ch4_states
+    # The energy of the spectrum (mean excluded) in bands of ±0.05 Ω around Ω/2 and Ω, not its
+    # two largest bins: in a chaotic band the largest bins move between Ω/2 and its neighbours
+    # (0.479, 0.521 Ω) with the last bits of the trajectory (a reordered sum in the force
+    # moved them). Measured: 73 % at Ω/2, 16 % at Ω, 89 % in both; a period-1 response has
+    # none at Ω/2, broadband chaos far less in the two bands.
     freq, amp = hj.spectrum(states.y[2, :, 0], SPP, 1.18)
-    top = np.asarray(freq)[np.argsort(np.asarray(amp))[-2:]]
-    assert sorted(np.round(top / 1.18, 3)) == [0.5, 1.0]
+    f, e = np.asarray(freq) / 1.18, np.asarray(amp) ** 2
+    e, f = e[f > 0], f[f > 0]
+    share = lambda centre: e[np.abs(f - centre) <= 0.05].sum() / e.sum()
+    print("energy at Ω/2, Ω:", share(0.5), share(1.0))
+    assert share(0.5) > 0.5
+    assert share(1.0) > 0.08
+    assert share(0.5) + share(1.0) > 0.75
 
 
 def test_period2_spectrum_has_lines_at_half_multiples(ch4_states):
