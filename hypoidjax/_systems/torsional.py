@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._fourier import FourierSeries
+from .._fourier import FourierSeries, basis, derivative_matrix
 from .._host import array_module, float_array, host_item
 from .._physics import backlash as backlash
 from .._system import AbstractSystem
@@ -147,11 +147,13 @@ class TorsionalGearPair(AbstractSystem):
         load = self.Tp * self.lam_pd.mean + self.Tg * self.lam_gd.mean
         return jnp.atleast_1d(1.0 + load * (1 + self.eta) / (self.k_d.mean * g))
 
-    def _drive_weight(self, x, switch):
-        """1 on the drive side of `switch`, 0 on the coast side (blended over `switch_width`)."""
+    def _drive_weights(self, x):
+        """``(H_side, H_g)``: 1 on the drive side of `side_switch` and of `g_switch`, 0 on the
+        coast side (blended over `switch_width`)."""
         w = self.switch_width
-        sharp = jnp.where(x >= switch, 1.0, 0.0)
-        smooth = 0.5 * (1 + jnp.tanh((x - switch) / jnp.where(w > 0, w, 1.0)))
+        d = x - jnp.stack([self.side_switch, self.g_switch])
+        sharp = jnp.where(d >= 0, 1.0, 0.0)
+        smooth = 0.5 * (1 + jnp.tanh(d / jnp.where(w > 0, w, 1.0)))
         return jnp.where(w > 0, smooth, sharp)
 
     def switch_functions(self, t, q, omega):
@@ -164,27 +166,46 @@ class TorsionalGearPair(AbstractSystem):
         """The sharp-switch model: Floquet of a blended model uses the exact jumps."""
         return eqx.tree_at(lambda p: p.switch_width, self, jnp.zeros(()))
 
+    def _series_matrix(self):
+        """Coefficients ``(9, 2A+1)`` of the series `force` reads, zero-padded to the most
+        harmonics A of any: the drive values ``k_d, c_d, λpd, λgd``, the coast values
+        ``r_k k_c, r_da c_c, r_p λpc, r_g λgc`` and ``d²ẽ/dφ²``."""
+        d2 = np.linalg.matrix_power(derivative_matrix(self.te.n_harmonics), 2)
+        rows = [s.coeffs for s in (self.k_d, self.c_d, self.lam_pd, self.lam_gd)]
+        coast = ((self.rk, self.k_c), (self.rda, self.c_c), (self.rp, self.lam_pc), (self.rg, self.lam_gc))
+        rows += [r * s.coeffs for r, s in coast]
+        rows.append(jnp.asarray(d2) @ self.te.coeffs)
+        width = max(r.shape[0] for r in rows)
+        return jnp.stack([jnp.pad(r, (0, width - r.shape[0])) for r in rows])
+
+    def _series_values(self, phase):
+        """Every row of `_series_matrix` at `phase`: one basis and one product (the nine
+        series evaluated one by one were a third of the operations of the Floquet program)."""
+        c = self._series_matrix()
+        return c @ basis(jnp.asarray(phase, float), (c.shape[1] - 1) // 2)
+
+    def _switched(self, s, x):
+        """``[k, c, λp, λg, g]`` at displacement `x` from the series values `s`: one blend of
+        the drive and coast vectors (drive for ``x̃ >= side_switch``, and for g ``x̃ >= g_switch``)."""
+        drive, coast = s[:4], s[4:8]
+        g = lambda v: v[2] ** 2 + self.eta * v[3] ** 2  # eq 3.18b
+        drive = jnp.concatenate([drive, g(drive)[None]])
+        coast = jnp.concatenate([coast, g(coast)[None]])
+        h = self._drive_weights(x)
+        return coast + h[jnp.array([0, 0, 0, 0, 1])] * (drive - coast)
+
     def parameters(self, t, x, omega):
         """The switched parameters ``(k, c, λp, λg, g)`` at time t̃ and displacement x̃."""
-        phase = omega * t
-        hd = self._drive_weight(x, self.side_switch)
-        hg = self._drive_weight(x, self.g_switch)
-        blend = lambda h, drive, coast: h * drive + (1 - h) * coast
-        k = blend(hd, self.k_d(phase), self.rk * self.k_c(phase))
-        c = blend(hd, self.c_d(phase), self.rda * self.c_c(phase))
-        lpd, lgd = self.lam_pd(phase), self.lam_gd(phase)
-        lpc, lgc = self.rp * self.lam_pc(phase), self.rg * self.lam_gc(phase)
-        lp = blend(hd, lpd, lpc)
-        lg = blend(hd, lgd, lgc)
-        g = blend(hg, lpd**2 + self.eta * lgd**2, lpc**2 + self.eta * lgc**2)
-        return k, c, lp, lg, g
+        return tuple(self._switched(self._series_values(omega * t), x))
 
     def force(self, t, q, v, omega):
         x, xd = q[0], v[0]
-        k, c, lp, lg, g = self.parameters(t, x, omega)
+        s = self._series_values(omega * t)
+        k, c, lp, lg, g = self._switched(s, x)
+        te2 = s[8]
         restoring = k * g * backlash(x) / (1 + self.eta)
         damping = 2 * self.zeta * c * g * xd
-        excitation = self.Tp * lp + self.Tg * lg - omega**2 * self.te(omega * t, derivative=2)
+        excitation = self.Tp * lp + self.Tg * lg - omega**2 * te2
         return jnp.stack([excitation - damping - restoring])
 
     @classmethod
