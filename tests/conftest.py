@@ -101,7 +101,6 @@ SLOW = (
     "tests/test_bifurcation.py::test_mathieu_period_doubling_boundaries",
     "tests/test_sensitivity.py::test_fixed_omega_pair_every_leaf[max]",
     "tests/test_condensed.py::test_condensed_equals_full_solution[driveline-2.2]",
-    "tests/test_cli_rotor.py::test_bad_frequencies_are_refused_by_option_before_computing[argv1---hz-min / --hz-max]",
     "tests/test_configs.py::test_example_quick_frf_run[baseline]",
     "tests/test_subharmonics.py",  # the whole file: its period-2 branch fixtures take 50 s
     "tests/test_cli_rotor.py::test_rotor_sweep_writes_si_columns_and_resumes_after_an_interrupt",

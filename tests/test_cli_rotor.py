@@ -10,6 +10,7 @@ import pytest
 
 import hypoidjax as hj
 import hypoidjax.cli.sweep as sweep_module
+import hypoidjax.io.config as config_module
 from hypoidjax._solvers.observables import observable_statistics
 from hypoidjax.cli import main
 
@@ -49,6 +50,32 @@ def test_bad_frequencies_are_refused_by_option_before_computing(tmp_path, capsys
 
     monkeypatch.setattr(sweep_module, "observed_steady_state", refuse)
     monkeypatch.setattr(hj, "sequential_sweep", refuse)
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    assert needle in _error(capsys)
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["sweep", "ch5-light-ti", "--hz-min", "100", "--hz-max", "200", "--hz-step", "0"], "--hz-step got 0.0"),
+        (["sweep", "ch5-light-ti", "--hz-min", "300", "--hz-max", "200"], "--hz-min / --hz-max"),
+        (["sweep", "ch5-light-ti", "--step", "-0.1"], "--step got -0.1"),
+        (["sweep", "ch5-light-ti", "--chunk", "0"], "--chunk got 0"),
+        (["simulate", "ch5-heavy-tv", "--frequency", "-1"], "--frequency got -1.0"),
+        (["simulate", "ch5-heavy-tv", "--omega", "nan"], "--omega got nan"),
+        (["frf", "ch5-light-ti", "--hz-min", "-5"], "'solver.hz_min' got -5.0"),
+        (["frf", "ch5-light-ti", "--omega-min", "2", "--omega-max", "1"], "--omega-min / --omega-max"),
+    ],
+)
+def test_typed_values_no_model_accepts_are_refused_before_the_model_is_built(
+    tmp_path, capsys, monkeypatch, argv, needle
+):
+    # Building a geared rotor takes seconds (12 s for ch5-light-ti in the test run): a sign or
+    # an order wrong on the command line is refused first.
+    def refuse(*a, **k):
+        raise AssertionError("built the model before refusing the input")
+
+    monkeypatch.setattr(config_module, "resolve_config", refuse)
     assert main([*argv, "--out", str(tmp_path / "o")]) == 2
     assert needle in _error(capsys)
 

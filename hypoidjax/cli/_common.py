@@ -150,6 +150,24 @@ def check_hz_range(s: dict) -> None:
         )
 
 
+def check_typed_values(given: dict, **positive) -> None:
+    """Refuse values typed on the command line that no model accepts, before the model is built
+    (a geared rotor's build takes seconds): the ``[solver]`` bounds in `given` (a Hz bound
+    ≤ 0, a Hz or Ω range the wrong way round) and every ``flag=(value, expected)`` whose value
+    is typed and not > 0 (NaN included). The checks after the build stay: they also see the
+    config's values."""
+    check_hz_range(given)
+    for key in ("hz_min", "hz_max"):
+        value = given.get(key)
+        if value is not None and not value > 0:
+            raise ValueError(f"--{key.replace('_', '-')} / config key 'solver.{key}' got {value!r}; expected > 0 Hz")
+    if given.get("omega_min") is not None and given.get("omega_max") is not None:
+        check_frequency_range(given)
+    for name, (value, expected) in positive.items():
+        if value is not None and not value > 0:
+            raise ValueError(f"--{name.replace('_', '-')} got {value!r}; expected {expected}")
+
+
 def has_mesh_observables(config) -> bool:
     """Whether the config's system reports physical observables with the mesh force and
     deflection (the geared rotor, the drivelines): ``sweep`` and ``simulate`` then report SI

@@ -19,6 +19,7 @@ from ._common import (
     add_table_arguments,
     cache_record,
     check_frequency_range,
+    check_typed_values,
     frequency_range,
     table_values,
 )
@@ -208,6 +209,7 @@ def _cmd(args) -> int:
     from hypoidjax.io.config import resolve_config
 
     given = table_values(args, "solver")
+    check_typed_values(given)
     if args.dump_config:
         config = resolve_config(args.config)
         print(config.to_toml(solver=given))

@@ -22,6 +22,7 @@ from ._common import (
     add_out_argument,
     add_quiet_argument,
     cache_record,
+    check_typed_values,
     frequency_from_hz,
     half_backlash,
     has_mesh_observables,
@@ -40,6 +41,12 @@ def _cmd(args) -> int:
     from ..io.config import resolve_config
     from ..plotting.analysis import simulate_figures
 
+    check_typed_values(
+        {},
+        frequency=(args.frequency, "a mesh frequency > 0 Hz"),
+        omega=(args.omega, "a number > 0 (dimensionless mesh frequency Ω)"),
+        lyapunov_periods=(args.lyapunov_periods, "an integer >= 1"),
+    )
     config = resolve_config(args.config)
     model = config.system
     if args.frequency is not None:

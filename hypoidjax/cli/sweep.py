@@ -34,6 +34,7 @@ from ._common import (
     add_table_arguments,
     check_frequency_range,
     check_hz_range,
+    check_typed_values,
     frequency_from_hz,
     frequency_range,
     has_mesh_observables,
@@ -156,9 +157,15 @@ def _cmd(args) -> int:
     from ..plotting.analysis import sweep_figure
     from ..plotting.rotor import observable_sweep_figure
 
+    given = table_values(args, "solver")
+    check_typed_values(
+        given,
+        hz_step=(args.hz_step, "a mesh frequency > 0 Hz"),
+        step=(args.step, "a number > 0 (dimensionless Ω step)"),
+        chunk=(args.chunk, "an integer >= 1"),
+    )
     config = resolve_config(args.config)
     physical = has_mesh_observables(config)
-    given = table_values(args, "solver")
     s = config.settings("solver", given)
     check_hz_range(s)
     frequency_range(config.system, s, given)
