@@ -121,6 +121,18 @@ SLOW = (
     "tests/test_condensed.py::test_structure_reproduces_force",
     "tests/test_fast_ni.py::test_gear_pair_against_event_restarted_reference[baseline-0.95]",
     "tests/test_integrate.py::test_accuracy_against_event_restarted_reference[baseline]",
+    # 10-22 s each in the default run of 2026-12-21 on a slower machine (599 s of test time,
+    # 266-328 s wall on 2 cores): the default run keeps one variant where there were two.
+    "tests/test_geared_rotor.py::test_structure_identity_at_random_states[heavy_tv]",
+    "tests/test_configs.py::test_example_quick_frf_run[heavy_load]",
+    "tests/test_integrate.py::test_accuracy_against_event_restarted_reference[asymmetric]",
+    "tests/test_fast_ni.py::test_gear_pair_against_event_restarted_reference[asymmetric-0.95]",
+    "tests/test_core.py::test_gauss_states_from_the_grid_equal_the_trigonometric_basis",
+    "tests/test_process_settings.py::test_the_emitter_flag_is_set_accepted_and_can_be_left_out",
+    "tests/test_craig_bampton.py::test_reduced_frequency_is_differentiable",
+    "tests/test_driveline.py::test_joint_matrices_follow_eqs_7_15_7_16_in_the_package_frame",
+    "tests/test_cli_analysis.py::test_simulate_writes_summary_and_figures",
+    "tests/test_configs.py::test_example_quick_frf_run[sweep_up]",
 )
 
 

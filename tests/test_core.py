@@ -151,8 +151,9 @@ def baseline_branch():
     return hj.continuation(hj.preset("ch3-baseline"), 0.2, 2.5, harmonics=16)
 
 
-def test_baseline_branch_structure(baseline_branch):
-    b = baseline_branch
+def test_baseline_branch_structure(baseline_branch_r8):
+    # R = 8 (the session's shared branch): the R = 16 program is compiled only by slow tests.
+    b = baseline_branch_r8
     assert b.result == hj.RESULTS.successful
     d = b.to_numpy()
     assert d["omega"][0] == pytest.approx(0.2) and d["omega"][-1] >= 2.5
