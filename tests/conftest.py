@@ -133,6 +133,14 @@ SLOW = (
     "tests/test_driveline.py::test_joint_matrices_follow_eqs_7_15_7_16_in_the_package_frame",
     "tests/test_cli_analysis.py::test_simulate_writes_summary_and_figures",
     "tests/test_configs.py::test_example_quick_frf_run[sweep_up]",
+    # 6.5-10 s each, programs of their own (a fresh environment took 304 s with the above):
+    "tests/test_integrate.py::test_lyapunov_ueda_chaos_positive",
+    "tests/test_core.py::test_a_switch_grazing_inside_one_grid_step_is_found_twice",
+    "tests/test_propshaft.py::test_table_7_1_fifth_bending_reading",
+    "tests/test_integrate.py::test_vmap_over_omega_and_y0_matches_single_calls",
+    "tests/test_core.py::test_more_crossings_than_the_cap_are_reported_unresolved[False]",
+    "tests/test_condensed.py::test_k0_paths_unchanged",
+    "tests/test_beam.py::test_euler_bernoulli_limit",
 )
 
 
