@@ -179,8 +179,10 @@ class TorsionalGearPair(AbstractSystem):
         return jnp.stack([jnp.pad(r, (0, width - r.shape[0])) for r in rows])
 
     def _series_values(self, phase):
-        """Every row of `_series_matrix` at `phase`: one basis and one product (the nine
-        series evaluated one by one were a third of the operations of the Floquet program)."""
+        """Every row of `_series_matrix` at `phase`: one basis and one product. (Evaluated one by
+        one, a basis each, and blended as scalars in `_switched`, they made the continuation
+        program with Floquet 4722 StableHLO operations instead of 4402: the force is traced
+        about eight times there.)"""
         c = self._series_matrix()
         return c @ basis(jnp.asarray(phase, float), (c.shape[1] - 1) // 2)
 
