@@ -127,9 +127,14 @@ def frequency_range(system, s: dict, given: dict) -> None:
                 f"{flag} / config key 'solver.{key}' needs a model with physical scales ([physical], [scales] or "
                 "a geared rotor); give --omega-min/--omega-max instead"
             )
-        if not s[key] > 0:
-            raise ValueError(f"--{key.replace('_', '-')} / config key 'solver.{key}' got {s[key]!r}; expected > 0 Hz")
+        _check_positive_hz(key, s[key])
         s[target] = to_omega(s[key])
+
+
+def _check_positive_hz(key: str, value) -> None:
+    """A ``[solver]`` Hz bound `key` (``hz_min``/``hz_max``) must be > 0 (NaN refused)."""
+    if not value > 0:
+        raise ValueError(f"--{key.replace('_', '-')} / config key 'solver.{key}' got {value!r}; expected > 0 Hz")
 
 
 def check_frequency_range(s: dict) -> None:
@@ -158,9 +163,8 @@ def check_typed_values(given: dict, **positive) -> None:
     config's values."""
     check_hz_range(given)
     for key in ("hz_min", "hz_max"):
-        value = given.get(key)
-        if value is not None and not value > 0:
-            raise ValueError(f"--{key.replace('_', '-')} / config key 'solver.{key}' got {value!r}; expected > 0 Hz")
+        if given.get(key) is not None:
+            _check_positive_hz(key, given[key])
     if given.get("omega_min") is not None and given.get("omega_max") is not None:
         check_frequency_range(given)
     for name, (value, expected) in positive.items():

@@ -51,10 +51,6 @@ def _cmd(args) -> int:
     model = config.system
     if args.frequency is not None:
         args.omega = frequency_from_hz(model, args.frequency, "--frequency")
-    if not args.omega > 0:
-        raise ValueError(f"--omega got {args.omega!r}; expected a number > 0 (dimensionless mesh frequency Ω)")
-    if args.lyapunov_periods < 1:
-        raise ValueError(f"--lyapunov-periods got {args.lyapunov_periods!r}; expected an integer >= 1")
     kw = integration_settings(args, config)
     options = integration_options(kw)
     out = prepare_output_dir(args.out)

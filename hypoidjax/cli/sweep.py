@@ -145,10 +145,7 @@ def _step(args, system) -> float:
     """The Ω step: ``--hz-step`` converted, or ``--step``."""
     if args.hz_step is not None:
         return frequency_from_hz(system, args.hz_step, "--hz-step")
-    step = 0.01 if args.step is None else args.step
-    if not step > 0:
-        raise ValueError(f"--step got {step!r}; expected a number > 0 (dimensionless Ω step)")
-    return step
+    return 0.01 if args.step is None else args.step  # a typed --step is checked in `_cmd`
 
 
 def _cmd(args) -> int:
@@ -173,8 +170,6 @@ def _cmd(args) -> int:
     integration = integration_settings(args, config)
     options = integration_options(integration)
     step = _step(args, config.system)
-    if args.chunk < 1:
-        raise ValueError(f"--chunk got {args.chunk!r}; expected an integer >= 1")
     grid = frequency_grid(s["omega_min"], s["omega_max"], step, args.direction)
     out = prepare_output_dir(args.out)
     args.interrupt_hint = f"the finished points are saved in '{out}'; rerun with --resume to continue"
