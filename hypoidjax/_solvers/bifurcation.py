@@ -251,6 +251,26 @@ class _LocateOptions(eqx.Module):
     max_iterations: int = eqx.field(static=True)
     tol: Array
     omega_tol: Array
+    #: Whether a fold or a peak gets the multipliers of its located point (a last corrector
+    #: pass and a monodromy): not needed where the point only decides a merge (a coarse fold).
+    multipliers: Array
+
+
+class BracketEnds(eqx.Module):
+    """What is known of a bracket's two ends from the branch: their test values `g` ``(2,)``
+    and multipliers `mu` ``(2, m)``, used where `known` (the branch stores both, computed by
+    the same corrector, tangent and monodromy the locator would run). Otherwise the locator
+    evaluates the ends itself (a peak's RMS slope, or a bracket given by the user)."""
+
+    g: Array
+    mu: Array
+    known: Array
+
+
+def unknown_ends(system) -> BracketEnds:
+    """`BracketEnds` that tell the locator to evaluate both ends."""
+    m = n_multipliers(system)
+    return BracketEnds(np.zeros(2), np.full((2, m), np.nan + 0j), np.asarray(False))
 
 
 def _closed(sa, wa, sb, wb, opts):
@@ -265,14 +285,14 @@ _END_A, _END_B, _FALSI, _FINAL, _DONE = range(5)
 
 
 @eqx.filter_jit
-def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
+def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds | None = None):
     """Regula falsi (Illinois) on test function `kind` between two points of the curve.
 
     One loop does it all, so that its program holds one copy of the corrector and one of the
     Floquet propagator (it held two and three: 14.4k lines of HLO, now 6.1k; compile about
-    half): its first two passes evaluate the bracket's ends, the next ones the regula-falsi
-    iterates, and for a fold or a peak (whose iterations need no multipliers) a last pass solves
-    the located point again and takes its multipliers.
+    half): its first two passes evaluate the bracket's ends (skipped where `ends` are known),
+    the next ones the regula-falsi iterates, and for a fold or a peak (whose iterations need no
+    multipliers) a last pass solves the located point again and takes its multipliers.
     """
     system = system.frozen()
     shape = tuple(hb.unknown_shape(system))
@@ -286,8 +306,13 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
     # cost of an evaluation).
     needs_mu = (kind == KINDS.index("period-doubling")) | (kind == KINDS.index("neimark-sacker"))
 
-    def corrected(s):  # the curve point in the plane d · (u - u_a) = s, and its tangent
-        u, _, ok, jx, jw = bordered_newton(system, hb, shape, u_a + s * d, d, opts.tol, opts.newton_steps)
+    def corrected(s, near, s_near):
+        """The curve point in the plane ``d · (u - u_a) = s``, and its tangent, from the
+        predictor `near` + (s - `s_near`) d in that plane (`near`: the corrected point at
+        `s_near` nearest the iterates; on the light rotor 2.55 Newton passes per iterate instead of
+        2.96 from the chord)."""
+        u_pred = near + (s - s_near) * d
+        u, _, ok, jx, jw = bordered_newton(system, hb, shape, u_pred, d, opts.tol, opts.newton_steps)
         return u, tangent(jx, jw, d), ok
 
     def rms_slope(u, t):  # only the peak's test (the full coefficients' derivative: not free)
@@ -295,6 +320,10 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
 
     def going_on(k, sa, wa, sb, wb, ga, gb):
         return (k < opts.max_iterations) & ~_closed(sa, wa, sb, wb, opts) & (ga != 0) & (gb != 0)
+
+    def after_search(go):  # the phase after the ends or an iterate
+        last = jnp.where(opts.multipliers, _FINAL, _DONE) if opts.stability else _DONE
+        return jnp.where(go, _FALSI, jnp.where(needs_mu, _DONE, last))
 
     def body(c):
         phase = c["phase"]
@@ -305,7 +334,7 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
         s = jnp.where(phase == _END_A, 0.0, jnp.where(phase == _END_B, length, jnp.where(final, c["s"], falsi)))
         # The last pass solves the located point again (the same s, so the same point): at the
         # top of the loop body the corrector runs faster than behind a conditional.
-        u, t, ok = corrected(s)
+        u, t, ok = corrected(s, c["u"], c["s"])
         if opts.stability:
             mu = jax.lax.cond(
                 needs_mu | final,
@@ -336,10 +365,11 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
         wa_new = jnp.where((phase == _END_A) | (in_falsi & ~right), u[-1], c["wa"])
         wb_new = jnp.where((phase == _END_B) | (in_falsi & right), u[-1], c["wb"])
         k = c["k"] + in_falsi
-        go = going_on(k, sa_new, wa_new, sb_new, wb_new, ga_new, gb_new)
-        last = _FINAL if opts.stability else _DONE
-        after_search = jnp.where(go, _FALSI, jnp.where(needs_mu, _DONE, last))
-        nxt = jnp.where(phase == _END_A, _END_B, jnp.where(final, _DONE, after_search))
+        nxt = jnp.where(
+            phase == _END_A,
+            _END_B,
+            jnp.where(final, _DONE, after_search(going_on(k, sa_new, wa_new, sb_new, wb_new, ga_new, gb_new))),
+        )
         return dict(
             phase=nxt,
             k=k,
@@ -358,20 +388,28 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions):
         )
 
     zero = jnp.zeros(())
+    if ends is None:
+        ends = unknown_ends(system)
+    # Known ends: the search starts at the first iterate, its result so far the better end.
+    known = ends.known
+    ga, gb = jnp.where(known, ends.g[0], 0.0), jnp.where(known, ends.g[1], 0.0)
+    wa, wb = jnp.where(known, u_a[-1], 0.0), jnp.where(known, u_b[-1], 0.0)
+    take_a = jnp.abs(ga) <= jnp.abs(gb)
+    start = after_search(going_on(0, zero, wa, length, wb, ga, gb))
     init = dict(
-        phase=jnp.asarray(_END_A),
+        phase=jnp.where(known, start, _END_A),
         k=jnp.asarray(0),
         sa=zero,
-        ga=zero,
-        wa=zero,
+        ga=ga,
+        wa=wa,
         sb=length,
-        gb=zero,
-        wb=zero,
+        gb=gb,
+        wb=wb,
         side=jnp.asarray(0),
-        s=zero,
-        u=u_a,
-        mu=nan_mu,
-        g=zero,
+        s=jnp.where(known & ~take_a, length, zero),
+        u=jnp.where(known & ~take_a, u_b, u_a),
+        mu=jnp.where(known, jnp.where(take_a, ends.mu[0], ends.mu[1]), nan_mu),
+        g=jnp.where(known, jnp.where(take_a, ga, gb), zero),
         ok=jnp.asarray(True),
     )
     out = jax.lax.while_loop(lambda c: c["phase"] != _DONE, body, init)
@@ -402,13 +440,13 @@ def point_fields(hb, u, mu, g, ok, coeffs, dof: int, xp=jnp) -> dict:
 
 
 @eqx.filter_jit
-def _locate_point(system, hb, u_a, u_b, kind, opts: _LocateOptions):
+def _locate_point(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds):
     """The located point's `BifurcationPoint` fields (`point_fields`) and the iterations, in one
     program: the continuation's records need every DOF's coefficients, and computing them, or
     even moving a dozen scalars to the device, eagerly cost more than the locating itself on
     the rotor."""
     system = system.frozen()
-    u, mu, g, ok, k = _locate(system, hb, u_a, u_b, kind, opts)
+    u, mu, g, ok, k = _locate(system, hb, u_a, u_b, kind, opts, ends)
     shape = tuple(hb.unknown_shape(system))
     coeffs = hb.full_coeffs(system, u[:-1].reshape(shape), u[-1])
     return point_fields(hb, u, mu, g, ok, coeffs, opts.dof), k
@@ -426,6 +464,7 @@ def locate_options(
         max_iterations=max_iterations,
         tol=device_array(tol),
         omega_tol=device_array(omega_tol),
+        multipliers=device_array(True, bool),
     )
 
 

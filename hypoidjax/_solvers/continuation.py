@@ -38,6 +38,7 @@ from .._validation import check_int
 from .bifurcation import (
     KINDS,
     BifurcationPoint,
+    BracketEnds,
     _locate_point,
     bordered_newton,
     branch_tests,
@@ -46,6 +47,7 @@ from .bifurcation import (
     point_fields,
     point_multipliers,
     tangent,
+    unknown_ends,
 )
 from .floquet import default_floquet_steps
 from .hbm import HarmonicBalance, check_excitation_periodic, signal_statistics, solve_hbm
@@ -301,7 +303,11 @@ def _step_factor(iters, cos_turn, rel_change, opts: _Options):
 def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts: _Options):
     """The compiled loop and the per-point statistics. Point 0 is solved by the same bordered
     Newton with the border ``±e_Ω`` (which pins Ω = `omega_start`), and so is the final point at
-    the bound, so one traced corrector serves every point."""
+    the bound, so one traced corrector serves every point.
+
+    **Returns:** ``(branch, frozen)``: the branch and `system.frozen()`, which the locator takes
+    instead of the system (freezing the rotor's structure, a spectrum included, cost about
+    2 ms of each locator call, as much as its iterations)."""
     system = system.frozen()
     shape = x0.shape
     nu = x0.size + 1
@@ -400,7 +406,7 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
 
     st = jax.lax.while_loop(lambda st: ~st["done"], body, state)
     bufs = st["bufs"] | dict(mu=_branch_multipliers(system, hb, st["bufs"]["u"], st["i"], shape, n_mu, opts))
-    return _statistics(system, hb, st["i"], bufs, st["result"], shape, opts)
+    return _statistics(system, hb, st["i"], bufs, st["result"], shape, opts), system
 
 
 def _branch_multipliers(system, hb, u, n, shape, n_mu, opts: _Options):
@@ -581,13 +587,25 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     u = np.concatenate([unknowns, omega[:, None]], axis=1)
     lopts = _locate_opts(hb, opts, omega_tol)
     coarse_tol = max(omega_tol, _COARSE_OMEGA_TOL)
-    coarse_opts = eqx.tree_at(lambda o: o.omega_tol, lopts, device_array(coarse_tol))
+    # A coarse fold only decides a merge (the folds kept are located again): no multipliers.
+    coarse_opts = eqx.tree_at(
+        lambda o: (o.omega_tol, o.multipliers), lopts, (device_array(coarse_tol), device_array(False, bool))
+    )
     fn = _locate_point if locate_fn is None else locate_fn
 
+    mu = np.asarray(branch.multipliers)[:n]
+    tests = branch_tests(mu, np.asarray(branch.domega_ds)[:n])
+
     def locate(a, b, kind, options=lopts) -> BifurcationPoint:
-        """The point located between branch points `a` and `b` (recorded at `b`)."""
-        ua, ub = jax.device_put((u[a], u[b]))
-        fields, _ = fn(system, hb, ua, ub, device_array(KINDS.index(kind), int), options)
+        """The point located between branch points `a` and `b` (recorded at `b`). The ends of a
+        fold, period-doubling or Neimark-Sacker bracket are the branch's points, whose test
+        values and multipliers the branch holds; a peak's RMS slope is evaluated at its ends."""
+        k = KINDS.index(kind)
+        known = kind != "peak"
+        g = tests[[a, b], k] if known else np.zeros(2)
+        ends = BracketEnds(g, mu[[a, b]], np.asarray(known))
+        ua, ub, ends = jax.device_put((u[a], u[b], ends))
+        fields, _ = fn(system, hb, ua, ub, device_array(k, int), options, ends)
         return BifurcationPoint(kind=kind, index=b, **fields)
 
     domega_ds = np.asarray(branch.domega_ds)[:n]
@@ -800,7 +818,16 @@ def _locator_args(system, args, opts: _Options, omega_tol: float) -> tuple:
     """The arguments the bifurcation locator of this branch is compiled for."""
     hb = args[1]
     u = jax.device_put(np.zeros(args[5].size + 1))
-    return (system, hb, u, u, jax.device_put(np.asarray(0)), _locate_opts(hb, opts, omega_tol))
+    ends = jax.device_put(unknown_ends(system))
+    return (_frozen_like(system), hb, u, u, jax.device_put(np.asarray(0)), _locate_opts(hb, opts, omega_tol), ends)
+
+
+def _frozen_like(system):
+    """A stand-in for `system.frozen()` (zeros of its arrays' shapes and dtypes) to compile the
+    locator for before the loop has frozen the system."""
+    shapes = eqx.filter_eval_shape(lambda s: s.frozen(), system)
+    zeros = lambda x: jax.device_put(np.zeros(x.shape, x.dtype)) if isinstance(x, jax.ShapeDtypeStruct) else x
+    return jax.tree_util.tree_map(zeros, shapes)
 
 
 def _timed_locator(largs: tuple):
@@ -819,7 +846,7 @@ def _run(p: dict, times: dict | None) -> Branch:
     args, opts = _prepare(**p)
     locate_fn = None
     if times is None:
-        branch = _continue(*args, opts)
+        branch, frozen = _continue(*args, opts)
     else:
         t0 = time.perf_counter()
         with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="hypoidjax-locator") as pool:
@@ -827,12 +854,12 @@ def _run(p: dict, times: dict | None) -> Branch:
             pending = pool.submit(_timed_locator, largs) if finish["locate"] else None
             loop, _ = compiled_program(_continue, (*args, opts), "continue")
             t1 = time.perf_counter()
-            branch = jax.block_until_ready(loop(*args, opts))
+            branch, frozen = jax.block_until_ready(loop(*args, opts))
             t2 = time.perf_counter()
             locate_fn, locator_s = pending.result() if pending is not None else (None, 0.0)
         t2b = time.perf_counter()
     if finish["locate"]:
-        branch = _locate_all(system, branch, opts, finish["omega_tol"], finish["fold_merge"], locate_fn)
+        branch = _locate_all(frozen, branch, opts, finish["omega_tol"], finish["fold_merge"], locate_fn)
     if times is not None:
         t3 = time.perf_counter()
         overlap = max(0.0, locator_s - (t2b - t2))  # the locator's time beside the loop's compile and run
