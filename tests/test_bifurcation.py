@@ -87,6 +87,26 @@ def test_located_points_do_not_depend_on_the_branch_resolution(duffing_branches)
     assert np.allclose([w for _, w in a], [w for _, w in b], atol=1e-8, rtol=0)
 
 
+def test_locate_bifurcation_evaluating_its_ends_gives_the_branch_located_folds(duffing_branches):
+    """The continuation's locator takes a bracket's test values and multipliers from the branch
+    (`BracketEnds`, no corrector pass or monodromy at the ends); the public
+    `locate_bifurcation` evaluates both ends itself. Both give the same fold, and so does a
+    bracket given the other way round (its test values swap sign with the chord)."""
+    duff, coarse, _ = duffing_branches
+    n = len(coarse)
+    u = np.concatenate([np.asarray(coarse.unknowns)[:n], np.asarray(coarse.omega)[:n, None]], axis=1)
+    folds = coarse.bifurcations("fold")
+    for p in folds:
+        for a, b in ((p.index - 1, p.index), (p.index, p.index - 1)):
+            v, mu, g, ok, k = hj.locate_bifurcation(duff, coarse.hb, u[a], u[b], "fold")
+            assert bool(ok) and int(k) > 0 and abs(float(g)) < 1e-3
+            assert float(v[-1]) == pytest.approx(float(p.omega), abs=1e-9)
+            modulus = lambda m: np.sort(np.abs(np.asarray(m)))
+            assert modulus(mu) == pytest.approx(modulus(p.multipliers), abs=1e-8)
+    with pytest.raises(ValueError, match="kind='turn'"):
+        hj.locate_bifurcation(duff, coarse.hb, u[0], u[1], "turn")
+
+
 def test_fold_system_vanishes_at_the_located_fold_and_newton_on_it_agrees(duffing_branches):
     duff, coarse, _ = duffing_branches
     hb = coarse.hb
