@@ -468,12 +468,14 @@ def _point_record(hb, kind, index, u, mu, g, ok, coeffs, dof) -> BifurcationPoin
 _NS_NOISE = 1e-8
 
 
-def _brackets(branch: Branch, stability: bool) -> list[tuple[int, str]]:
-    """``(i, kind)`` for every sign change of a test function between points i-1 and i."""
+def _brackets(branch: Branch, stability: bool, tests=None) -> list[tuple[int, str]]:
+    """``(i, kind)`` for every sign change of a test function between points i-1 and i
+    (`tests`: the branch's `branch_tests`, if the caller has them)."""
     n = int(branch.n_points)
     if n < 2:
         return []
-    tests = branch_tests(np.asarray(branch.multipliers)[:n], np.asarray(branch.domega_ds)[:n])
+    if tests is None:
+        tests = branch_tests(np.asarray(branch.multipliers)[:n], np.asarray(branch.domega_ds)[:n])
     sign = np.sign(tests)
     out = []
     for i in range(1, n):
@@ -594,7 +596,8 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     fn = _locate_point if locate_fn is None else locate_fn
 
     mu = np.asarray(branch.multipliers)[:n]
-    tests = branch_tests(mu, np.asarray(branch.domega_ds)[:n])
+    domega_ds = np.asarray(branch.domega_ds)[:n]
+    tests = branch_tests(mu, domega_ds)  # the brackets' signs and their ends' test values
 
     def locate(a, b, kind, options=lopts) -> BifurcationPoint:
         """The point located between branch points `a` and `b` (recorded at `b`). The ends of a
@@ -608,8 +611,7 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
         fields, _ = fn(system, hb, ua, ub, device_array(k, int), options, ends)
         return BifurcationPoint(kind=kind, index=b, **fields)
 
-    domega_ds = np.asarray(branch.domega_ds)[:n]
-    brackets = _brackets(branch, opts.stability)
+    brackets = _brackets(branch, opts.stability, tests)
     # Folds that may merge (the back-and-forth at impact corners: 22 of the light rotor's 26
     # fold brackets, 10-30 iterations each) are located coarsely first; the merge is decided on
     # them when no fold within the coarse tolerance could change it, and only the folds it keeps
