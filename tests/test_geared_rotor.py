@@ -357,6 +357,28 @@ def test_piecewise_constant_monodromy_is_exact(light, impacting_solution):
     np.testing.assert_allclose(default, mono(_piecewise_constant_monodromy, 64), rtol=0, atol=1e-12 * scale)
 
 
+@pytest.mark.slow
+def test_branch_multipliers_share_the_contact_spectrum(light, impacting_solution):
+    """Points that never leave contact get their multipliers as ``exp(λ T)`` from one
+    eigendecomposition for the whole branch (`branch_multipliers`); they, and an impacting
+    point propagated with the crossings found in the first pass, equal the per-point
+    monodromy's multipliers (`floquet`)."""
+    from hypoidjax._solvers.floquet import branch_multipliers
+
+    w2, sol2 = impacting_solution
+    pts = [_hbm_point(light, hz) for hz in (120.0, 200.0)] + [(w2, sol2)]
+    coeffs = jnp.stack([s.coeffs for _, s in pts] + [pts[0][1].coeffs])  # one padding row
+    omega = jnp.asarray([float(w) for w, _ in pts] + [float(pts[0][0])])
+    mu = eqx.filter_jit(lambda c, o: branch_multipliers(light.frozen(), HB, lambda k: c[k], o, 3, 64))(coeffs, omega)
+    assert mu.shape == (4, 26) and bool(jnp.all(jnp.isnan(mu[3])))
+    for k, (w, sol) in enumerate(pts):
+        ref = np.asarray(hj.floquet(light, HB, sol.coeffs, w).multipliers)
+        got = np.asarray(mu[k])
+        gap = lambda a, b: np.max(np.min(np.abs(a[:, None] - b[None, :]), axis=1))
+        assert max(gap(got, ref), gap(ref, got)) < 1e-9, k
+        np.testing.assert_allclose(np.abs(got), np.abs(ref), rtol=0, atol=1e-10)
+
+
 def test_harmonic_balance_refuses_time_varying_bearings(heavy_tv):
     # Roller passes are not locked to the mesh: HBM needs the averaged supports.
     assert not heavy_tv.excitation_periodic() and heavy_tv.time_invariant().excitation_periodic()

@@ -35,7 +35,7 @@ from jaxtyping import Array, Bool, Complex, Float
 
 from .._fourier import basis
 from .._host import device_array
-from .floquet import default_floquet_steps, monodromy, system_multipliers
+from .floquet import default_floquet_steps, monodromy, n_multipliers, system_multipliers
 
 
 #: Kinds of located points. ``"peak"`` is the located maximum of the RMS (not a bifurcation).
@@ -169,11 +169,6 @@ def bordered_newton(system, hb, shape, u_pred, border, tol, max_steps):
     rnorm = jnp.max(jnp.abs(r))
     ok = jnp.isfinite(rnorm) & (rnorm < tol) & jnp.all(jnp.isfinite(u))
     return u, jnp.maximum(k - 1, 0), ok, jx, jw
-
-
-def n_multipliers(system) -> int:
-    """Number of multipliers `point_multipliers` returns: ``2 (ndof - k)``, k rigid modes."""
-    return 2 * (system.ndof - jax.eval_shape(system.rigid_modes).shape[1])
 
 
 def point_multipliers(system, hb, u, shape, floquet_steps: int):

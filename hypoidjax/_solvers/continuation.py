@@ -45,11 +45,10 @@ from .bifurcation import (
     locate_options,
     n_multipliers,
     point_fields,
-    point_multipliers,
     tangent,
     unknown_ends,
 )
-from .floquet import default_floquet_steps
+from .floquet import branch_multipliers, default_floquet_steps
 from .hbm import HarmonicBalance, check_excitation_periodic, signal_statistics, solve_hbm
 
 
@@ -412,18 +411,16 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
 def _branch_multipliers(system, hb, u, n, shape, n_mu, opts: _Options):
     """Floquet multipliers ``(P, m)`` of the first `n` accepted points (NaN without stability).
 
-    Computed after the continuation loop, one point per iteration of a loop of their own: the
+    Computed after the continuation loop by `branch_multipliers`, in loops of their own: the
     same monodromy ran about 1.8x slower inside the loop's accept branch (an XLA conditional)
-    than at the top level of a loop body, and nothing in the step control needs it.
+    than at the top level of a loop body, and nothing in the step control needs it. On a
+    rotor with a constant-stiffness mesh the points that stay in contact share one
+    eigendecomposition there.
     """
-    mu = jnp.full((opts.max_points, n_mu), jnp.nan + 0j)
     if not opts.stability:
-        return mu
-
-    def one(k, mu):
-        return mu.at[k].set(point_multipliers(system, hb, u[k], shape, opts.floquet_steps))
-
-    return jax.lax.fori_loop(0, n, one, mu)
+        return jnp.full((opts.max_points, n_mu), jnp.nan + 0j)
+    coeffs_at = lambda k: hb.full_coeffs(system, u[k, :-1].reshape(shape), u[k, -1])
+    return branch_multipliers(system, hb, coeffs_at, u[:, -1], n, opts.floquet_steps)
 
 
 def _statistics(system, hb, n, bufs, result, shape, opts: _Options) -> Branch:

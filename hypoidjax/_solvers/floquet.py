@@ -557,7 +557,7 @@ def _all_switch_crossings(vm, hb, coeffs, omega, n_steps: int):
     return tc[order], k[order], valid[order], ga[order], n_cross > n_steps
 
 
-def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
+def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps, crossings=None):
     """`monodromy` for a system whose Jacobian is constant between switch crossings: exact.
 
     Every crossing of every switch function is found on the grid of `n_steps` steps
@@ -567,7 +567,8 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
     one exponential. Costs one `expm_batch` per interval (a few per period on a rotor with
     backlash) instead of collocation on every step; exact to rounding as long as every
     crossing is found (also two in one grid step, by the search's extremum node) and there are
-    at most `n_steps` of them (NaN beyond).
+    at most `n_steps` of them (NaN beyond). `crossings`: the result of
+    `_all_switch_crossings` where the caller has it.
     """
     period = hb.period(omega)
     n = vm.ndof
@@ -581,7 +582,9 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps):
 
     if n_switches(vm) == 0:
         return propagator(jnp.zeros(()), period)
-    tc, k, valid, g0, overflow = _all_switch_crossings(vm, hb, coeffs, omega, n_steps)
+    if crossings is None:
+        crossings = _all_switch_crossings(vm, hb, coeffs, omega, n_steps)
+    tc, k, valid, g0, overflow = crossings
     m = jnp.sum(valid)
     last = tc.shape[0] - 1
     a, b = _saltations(vm, hb, coeffs, omega, (tc, k, valid, g0), jnp.arange(tc.shape[0]), tc.shape[0])
@@ -655,14 +658,93 @@ def system_multipliers(system: AbstractSystem, mono) -> Complex[Array, " m"]:
     triangular in ``[U, Q]`` and the eigenvalues of the ``U`` block are the 2k neutral
     multipliers (1 for an undamped free rotation). For k = 0 this is `sorted_multipliers`.
     """
+    q = _rigid_complement(system)
+    return sorted_multipliers(mono if q is None else q.T @ mono @ q)
+
+
+def _rigid_complement(system: AbstractSystem):
+    """``Q`` of `system_multipliers` ``(2 ndof, 2 ndof - 2k)``; None without rigid modes."""
     phi = jnp.asarray(system.rigid_modes(), float)
-    n, k = phi.shape
-    if k == 0:
-        return sorted_multipliers(mono)
+    if phi.shape[1] == 0:
+        return None
     z = jnp.zeros_like(phi)
     u = jnp.concatenate([jnp.concatenate([phi, z], axis=1), jnp.concatenate([z, phi], axis=1)], axis=0)
-    q = _complement(u)
-    return sorted_multipliers(q.T @ mono @ q)
+    return _complement(u)
+
+
+def branch_multipliers(system: AbstractSystem, hb: HarmonicBalance, coeffs_at, omega, n, n_steps: int):
+    """`system_multipliers` of `monodromy` at the first `n` points of a branch; NaN past them.
+
+    `coeffs_at(k)`: the ``(2R+1, ndof)`` coefficients of point k; `omega` ``(P,)``: the points'
+    Ω. Returns ``(P, 2 ndof - 2k)``.
+
+    On a system whose Jacobian is constant between its switches
+    (`jacobian_piecewise_constant()`, e.g. a rotor with a constant-stiffness mesh and
+    backlash), a period that crosses no switch is propagated by one exponential ``exp(A T)``
+    of a state matrix ``A`` that depends only on the contact state, so the points that stay
+    in one contact state share it (276 of the 534 points of the light Table 5.1 rotor's
+    branch). Their multipliers are ``exp(λ T)``, with λ the eigenvalues of ``Qᵀ A Q``
+    (``Q`` as in `system_multipliers`) computed once for the branch: equal to those of
+    ``Qᵀ exp(A T) Q`` when the rigid subspace is invariant, as `system_multipliers` assumes.
+    ``A`` of the first such point is the reference; another point uses it where its own
+    ``A`` (at mid-period) agrees with it entry by entry to 1e-13 relative (bit for bit on
+    the rotor); the others (crossings, or another contact state) get their monodromy as
+    before. No conditional: one loop finds every point's crossings, a second propagates only
+    the points that need it, with those crossings.
+    """
+    n_mu = n_multipliers(system)
+    p = omega.shape[0]
+    mu = jnp.full((p, n_mu), jnp.nan + 0j)
+    vm = system.variational_model()
+
+    def full(k, mu, crossings=None):
+        c, w = coeffs_at(k), omega[k]
+        if crossings is None:
+            mono = monodromy(system, hb, c, w, n_steps)
+        else:
+            mono = _piecewise_constant_monodromy(vm, hb, c, w, n_steps, crossings)
+        return mu.at[k].set(system_multipliers(system, mono))
+
+    if not vm.jacobian_piecewise_constant() or n_switches(vm) == 0:
+        return jax.lax.fori_loop(0, n, full, mu)
+
+    minv = jnp.linalg.inv(vm.mass_matrix())
+    shapes = jax.eval_shape(lambda: _all_switch_crossings(vm, hb, coeffs_at(0), omega[0], n_steps))
+    store = jax.tree.map(lambda s: jnp.zeros((p, *s.shape), s.dtype), shapes)
+    m2 = 2 * vm.ndof
+
+    def scan(k, st):
+        c, w = coeffs_at(k), omega[k]
+        crossings = _all_switch_crossings(vm, hb, c, w, n_steps)
+        tm = 0.5 * hb.period(w)
+        q, v = _state(hb, c, w, tm[None])
+        a = _jacobian_matrix(vm, tm, q[0], v[0], w, minv)
+        free = ~jnp.any(crossings[2])
+        ref = jnp.where(free & ~st["has"], a, st["ref"])
+        same = free & jnp.all(jnp.abs(a - ref) <= 1e-13 * jnp.abs(ref))
+        store = jax.tree.map(lambda b, x: b.at[k].set(x), st["store"], crossings)
+        return dict(store=store, ref=ref, has=st["has"] | free, same=st["same"].at[k].set(same))
+
+    init = dict(store=store, ref=jnp.zeros((m2, m2)), has=jnp.zeros((), bool), same=jnp.zeros(p, bool))
+    st = jax.lax.fori_loop(0, n, scan, init)
+    slow = (jnp.arange(p) < n) & ~st["same"]
+    (rows,) = jnp.nonzero(slow, size=p, fill_value=0)
+
+    def propagate(j, mu):
+        k = rows[j]
+        return full(k, mu, jax.tree.map(lambda b: b[k], st["store"]))
+
+    mu = jax.lax.fori_loop(0, jnp.sum(slow), propagate, mu)
+    q = _rigid_complement(system)
+    lam = jnp.linalg.eigvals(st["ref"] if q is None else q.T @ st["ref"] @ q)
+    fast = jnp.exp(lam[None, :] * hb.period(omega)[:, None])
+    fast = jnp.take_along_axis(fast, jnp.argsort(-jnp.abs(fast), axis=1), axis=1)
+    return jnp.where(st["same"][:, None], fast, mu)
+
+
+def n_multipliers(system: AbstractSystem) -> int:
+    """Number of multipliers `system_multipliers` returns: ``2 (ndof - k)``, k rigid modes."""
+    return 2 * (system.ndof - jax.eval_shape(system.rigid_modes).shape[1])
 
 
 def _complement(u):
