@@ -19,8 +19,12 @@
 - **(d) Floquet paths**: the exact piecewise-constant monodromy (this rotor's mesh has
   constant coefficients) against the structured collocation, per point and in accuracy
   against the dense Magnus product at 2048 steps.
+- **(e) branch Floquet**: the multipliers of the whole branch as `continuation` computes them
+  (`branch_multipliers`: one eigendecomposition for the points that stay in one contact
+  state) against a per-point monodromy loop, `--floquet-rounds` interleaved rounds.
 
     python benchmarks/bench_rotor.py [--harmonics 8] [--full-points 30] [--ni-points 3] [--dense-points 40]
+        [--floquet-rounds 10]
 """
 
 import argparse
@@ -55,6 +59,7 @@ def main():
     ap.add_argument("--ni-transient", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--dense-points", type=int, default=40)
+    ap.add_argument("--floquet-rounds", type=int, default=10)
     args = ap.parse_args()
     r = args.harmonics
     rotor = table_5_1_rotor(load="light", bearings="ti")
@@ -132,6 +137,7 @@ def main():
     )
     print(f"    NI sweep / condensed branch (warm): {ni_sweep / warm:.0f}x")
     floquet_paths(rotor, cond, b, args.dense_points)
+    branch_floquet(rotor, cond, b, args.floquet_rounds)
     print("targets: condensed <= 3x pair; >= 10x faster than full; >= 1000x faster than NI")
 
 
@@ -165,6 +171,39 @@ def floquet_paths(rotor, hb, b, dense_points):
         f"collocation {1e6 * t_coll:.0f} us ({t_coll / t_exact:.1f}x); max | |mu|max - dense 2048 | on "
         f"{dense_points} points: {np.max(np.abs(exact[sub] - dense)):.1e} vs {np.max(np.abs(coll[sub] - dense)):.1e}; "
         f"exact vs collocation over all {n} points: max {np.max(np.abs(exact - coll)):.1e}"
+    )
+
+
+def branch_floquet(rotor, hb, b, rounds):
+    """(e) The branch's Floquet stage as `continuation` runs it (`branch_multipliers`: the points
+    that stay in one contact state share one eigendecomposition) against a per-point monodromy
+    loop, in interleaved rounds (this machine's speed drifts between runs)."""
+    from hypoidjax._solvers import floquet as F
+
+    n = len(b)
+    u = jnp.concatenate([b.unknowns.reshape(b.unknowns.shape[0], -1), b.omega[:, None]], 1)
+    shape, fz, steps = tuple(hb.unknown_shape(rotor)), rotor.frozen(), F.default_floquet_steps(hb)
+
+    def run(u, n, shared):
+        at = lambda k: hb.full_coeffs(fz, u[k, :-1].reshape(shape), u[k, -1])
+        if shared:
+            return F.branch_multipliers(fz, hb, at, u[:, -1], n, steps)
+        one = lambda k, mu: mu.at[k].set(F.system_multipliers(fz, F.monodromy(fz, hb, at(k), u[k, -1], steps)))
+        return jax.lax.fori_loop(0, n, one, jnp.full((u.shape[0], F.n_multipliers(fz)), jnp.nan + 0j))
+
+    fn = jax.jit(run, static_argnums=2)
+    out = {s: np.asarray(fn(u, n, s))[:n] for s in (False, True)}
+    times = {False: [], True: []}
+    for _ in range(rounds):
+        for s in (False, True):
+            times[s].append(timed(lambda: fn(u, n, s))[1] / n)
+    lo = {s: 1e6 * min(t) for s, t in times.items()}
+    med = {s: 1e6 * float(np.median(t)) for s, t in times.items()}
+    diff = np.max(np.abs(np.abs(out[False]) - np.abs(out[True])))
+    print(
+        f"(e) branch Floquet, {n} points, {rounds} interleaved rounds: per-point monodromy {lo[False]:.0f} us "
+        f"(median {med[False]:.0f}), shared contact spectrum {lo[True]:.0f} us (median {med[True]:.0f}) -> "
+        f"{lo[True] / lo[False]:.2f}x (median {med[True] / med[False]:.2f}x); max ||mu| difference| {diff:.1e}"
     )
 
 
