@@ -179,16 +179,17 @@ def branch_floquet(rotor, hb, b, rounds):
     that stay in one contact state share one eigendecomposition) against a per-point monodromy
     loop, in interleaved rounds (this machine's speed drifts between runs)."""
     from hypoidjax._solvers import floquet as F
+    from hypoidjax._solvers.bifurcation import point_multipliers
 
     n = len(b)
     u = jnp.concatenate([b.unknowns.reshape(b.unknowns.shape[0], -1), b.omega[:, None]], 1)
     shape, fz, steps = tuple(hb.unknown_shape(rotor)), rotor.frozen(), F.default_floquet_steps(hb)
 
     def run(u, n, shared):
-        at = lambda k: hb.full_coeffs(fz, u[k, :-1].reshape(shape), u[k, -1])
         if shared:
+            at = lambda k: hb.full_coeffs(fz, u[k, :-1].reshape(shape), u[k, -1])
             return F.branch_multipliers(fz, hb, at, u[:, -1], n, steps)
-        one = lambda k, mu: mu.at[k].set(F.system_multipliers(fz, F.monodromy(fz, hb, at(k), u[k, -1], steps)))
+        one = lambda k, mu: mu.at[k].set(point_multipliers(fz, hb, u[k], shape, steps))
         return jax.lax.fori_loop(0, n, one, jnp.full((u.shape[0], F.n_multipliers(fz)), jnp.nan + 0j))
 
     fn = jax.jit(run, static_argnums=2)

@@ -363,10 +363,15 @@ def test_branch_multipliers_share_the_contact_spectrum(light, impacting_solution
     eigendecomposition for the whole branch (`branch_multipliers`); they, and an impacting
     point propagated with the crossings found in the first pass, equal the per-point
     monodromy's multipliers (`floquet`)."""
-    from hypoidjax._solvers.floquet import branch_multipliers
+    from hypoidjax._solvers.floquet import _all_switch_crossings, branch_multipliers
 
     w2, sol2 = impacting_solution
-    pts = [_hbm_point(light, hz) for hz in (120.0, 200.0)] + [(w2, sol2)]
+    pts = [_hbm_point(light, hz) for hz in (160.0, 200.0)] + [(w2, sol2)]
+    vm = light.frozen().variational_model()
+    crossings = eqx.filter_jit(lambda c, w: _all_switch_crossings(vm, HB, c, w, 64)[2])
+    for w, sol in pts[:2]:  # one contact state all period: the shared spectrum's case
+        assert not bool(jnp.any(crossings(sol.coeffs, w)))
+    assert bool(jnp.any(crossings(sol2.coeffs, w2)))
     coeffs = jnp.stack([s.coeffs for _, s in pts] + [pts[0][1].coeffs])  # one padding row
     omega = jnp.asarray([float(w) for w, _ in pts] + [float(pts[0][0])])
     mu = eqx.filter_jit(lambda c, o: branch_multipliers(light.frozen(), HB, lambda k: c[k], o, 3, 64))(coeffs, omega)
