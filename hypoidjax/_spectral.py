@@ -130,3 +130,36 @@ def harmonic_compliance(spec: StructureSpectrum, omega_r, rhs):
     small = jnp.eye(k) / spec.ground - jnp.einsum("ik,rip->rkp", u, yu)
     corr = _linalg.solve(small, jnp.einsum("ik,rip->rkp", u, y)) if k > 1 else jnp.einsum("ik,rip->rkp", u, y) / small
     return y + yu @ corr
+
+
+def projected_compliance(spec: StructureSpectrum, left, omega_r, right, forces):
+    """``Lᵀ H(ω_r) [Rt, f_r]`` at the frequencies `omega_r` ``(R,)``, without any ``n``-sized result.
+
+    `left` ``(n, p)`` and `right` ``(n, q)`` are real and the same at every frequency (the
+    condensation basis ``B``); `forces` ``(R, n)`` complex is one right-hand side per
+    frequency. Returns ``(Lᵀ H_r Rt (R, p, q), Lᵀ H_r f_r (R, p))``.
+
+    The same compliance as `harmonic_compliance`, contracted in the order that keeps every
+    intermediate of size ``p``, ``q`` or ``2n``: the grounded compliance ``X_q diag(1/(iω-λ)) W``
+    is sandwiched between ``[L, u]ᵀ X_q`` and ``W [Rt, u]``, which gives the four blocks of the
+    Woodbury correction (``Lᵀ H_g Rt``, ``Lᵀ H_g u``, ``uᵀ H_g Rt``, ``uᵀ H_g u``) in one product.
+    The condensed harmonic balance needs only ``Bᵀ H B`` and ``Bᵀ H F_e``: about 3x fewer operations
+    per Newton pass on the geared rotor than projecting `harmonic_compliance`'s ``H B``.
+    """
+    n = spec.win.shape[1]
+    p, q = left.shape[1], right.shape[1]
+    u = spec.ground_modes
+    k = u.shape[1]
+    xl = jnp.concatenate([left, u], axis=1).T.astype(spec.x.dtype) @ spec.x[:n]  # (p + k, 2n)
+    wr = spec.win @ jnp.concatenate([right, u], axis=1).astype(spec.x.dtype)  # (2n, q + k)
+    wf = forces.astype(spec.x.dtype) @ spec.win.T  # (R, 2n)
+    den = 1.0 / (1j * omega_r[:, None] - spec.lam[None, :])  # (R, 2n)
+    y = jnp.einsum("ij,rj,jq->riq", xl, den, wr)  # (R, p + k, q + k)
+    yf = jnp.einsum("ij,rj->ri", xl, den * wf)  # (R, p + k)
+    if k == 0:
+        return y, yf
+    small = jnp.eye(k) / spec.ground - y[:, p:, q:]  # (R, k, k)
+    rhs = jnp.concatenate([y[:, p:, :q], yf[:, p:, None]], axis=2)  # uᵀ H_g [Rt, f]
+    corr = _linalg.solve(small, rhs) if k > 1 else rhs / small
+    out = jnp.concatenate([y[:, :p, :q], yf[:, :p, None]], axis=2) + y[:, :p, q:] @ corr
+    return out[:, :, :q], out[:, :, q]

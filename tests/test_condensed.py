@@ -309,6 +309,17 @@ def test_spectral_compliance_equals_solves(hbs, make, omega):
     b = eqx.filter_jit(cond.compliance)(Spectral(system), jnp.asarray(omega))
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
         np.testing.assert_allclose(y, x, atol=1e-11 * max(1.0, float(np.max(np.abs(x), initial=0.0))), rtol=0)
+    # the residual's projected compliance (contracted without n-sized intermediates from the
+    # spectrum) against the projection of the solves' full compliance
+    basis = system.structure().basis
+    want = (
+        basis.T @ a.hb0,
+        jnp.einsum("ni,rnj->rij", jnp.kron(jnp.eye(2), basis), a.hbr),
+        a.qe @ basis,
+    )
+    got = eqx.filter_jit(cond.reduced_compliance)(Spectral(system), jnp.asarray(omega))
+    for x, y in zip(want, (got.z0, got.zr, got.ze)):
+        np.testing.assert_allclose(y, x, atol=1e-11 * max(1.0, float(np.max(np.abs(x)))), rtol=0)
 
 
 def test_defective_state_matrix_is_refused():

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 from .. import _linalg
 from .._cache import eval_shape_memo
 from .._fourier import derivative_matrix
-from .._spectral import _gram_schmidt, harmonic_compliance
+from .._spectral import _gram_schmidt, harmonic_compliance, projected_compliance
 from .._system import AbstractSystem
 from .hbm import HarmonicBalance, _sandwich
 
@@ -90,6 +90,22 @@ class _Compliance(eqx.Module):
     qe: jax.Array  # (ncoeff, ndof): H F_e, all DOFs
     lam_e: jax.Array  # (k,): rigid-mode load of the mean external force
     lam_b: jax.Array  # (k, m): rigid-mode load of a unit mean reduced force
+
+
+class _ReducedCompliance(eqx.Module):
+    """Per-Ω compliances projected on the condensed coordinates: all the residual needs."""
+
+    z0: jax.Array  # (m, m): Bᵀ H_0 B (on the complement of the rigid modes)
+    zr: jax.Array  # (R, 2m, 2m): real block of Bᵀ H_r B acting on [G_c; G_s]
+    ze: jax.Array  # (ncoeff, m): Bᵀ H F_e
+
+
+def _real_block(h):
+    """``(R, p, q)`` complex ``H`` → the real ``(R, 2p, 2q)`` map of [cos; sin] coefficients
+    (``q = Re(H F) cos - Im(H F) sin`` for ``F = f_c - i f_s``)."""
+    return jnp.concatenate(
+        [jnp.concatenate([h.real, h.imag], axis=2), jnp.concatenate([-h.imag, h.real], axis=2)], axis=1
+    )
 
 
 def _to_blocks(c):
@@ -208,11 +224,31 @@ class CondensedHarmonicBalance(eqx.Module):
         qer = jnp.concatenate([qe.real, -qe.imag], axis=1)
         return _Compliance(q0[:, :m], hbr, _from_blocks(q0[:, m], qer), lam0[:, m], lam0[:, :m])
 
+    def reduced_compliance(self, system: AbstractSystem, omega) -> _ReducedCompliance:
+        """`compliance` projected on ``B``: ``Bᵀ H B`` and ``Bᵀ H F_e`` only.
+
+        From a stored spectrum by `projected_compliance` (no ``ndof``-sized intermediate);
+        otherwise the projection of `compliance`.
+        """
+        s = self._structure(system)
+        b = s.basis
+        n, m = b.shape
+        if s.spectrum is None:
+            c = self.compliance(system, omega)
+            zr = jnp.einsum("ni,rnj->rij", jnp.kron(jnp.eye(2), b), c.hbr)
+            return _ReducedCompliance(b.T @ c.hb0, zr, c.qe @ b)
+        fe0, fer = _to_blocks(self._external_coeffs(system, omega))
+        wr = self.fundamental(omega) * jnp.arange(1, self.n_harmonics + 1, dtype=float)
+        spec = s.spectrum
+        bm = b.T @ spec.mean_inverse[:n, :n]
+        hbb, hbf = projected_compliance(spec, b, wr, b, fer[:, :n] - 1j * fer[:, n:])
+        ze = _from_blocks(bm @ fe0, jnp.concatenate([hbf.real, -hbf.imag], axis=1))
+        return _ReducedCompliance(bm @ b, _real_block(hbb), ze)
+
     @staticmethod
-    def _scale(system, comp: _Compliance):
+    def _scale(comp: _ReducedCompliance):
         """``κ = m / tr(Bᵀ H_0 B)``: the reduced static stiffness (residual in force units)."""
-        b = system.structure().basis
-        return b.shape[1] / jnp.trace(b.T @ comp.hb0)
+        return comp.z0.shape[0] / jnp.trace(comp.z0)
 
     def _apply(self, system, comp: _Compliance, g):
         """All DOFs' coefficients ``H (B G + F_e)`` from the reduced-force harmonics ``G (2R+1, m)``."""
@@ -220,6 +256,12 @@ class CondensedHarmonicBalance(eqx.Module):
         q0 = comp.hb0 @ g0
         qr = jnp.einsum("rij,rj->ri", comp.hbr, gr)
         return _from_blocks(q0, qr) + comp.qe
+
+    @staticmethod
+    def _apply_reduced(comp: _ReducedCompliance, g):
+        """``Bᵀ H (B G + F_e)`` ``(2R+1, m)`` from the reduced-force harmonics ``G``."""
+        g0, gr = _to_blocks(g)
+        return _from_blocks(comp.z0 @ g0, jnp.einsum("rij,rj->ri", comp.zr, gr)) + comp.ze
 
     def _reduced_samples(self, system, x, omega):
         """Samples ``(t, z, ż)`` of the condensed coordinates."""
@@ -232,10 +274,9 @@ class CondensedHarmonicBalance(eqx.Module):
         return self.aft.analysis() @ g
 
     def _residual_and_compliance(self, system, x, omega):
-        comp = self.compliance(system, omega)
-        b = system.structure().basis
-        q = self._apply(system, comp, self._reduced_harmonics(system, x, omega))
-        return self._scale(system, comp) * (x - q @ b), comp
+        comp = self.reduced_compliance(system, omega)
+        z = self._apply_reduced(comp, self._reduced_harmonics(system, x, omega))
+        return self._scale(comp) * (x - z), comp
 
     def residual(self, system: AbstractSystem, x, omega):
         """``κ (Z - Bᵀ H (B G(Z) + F_e))``, shape ``(2R+1, m)``."""
@@ -246,7 +287,8 @@ class CondensedHarmonicBalance(eqx.Module):
 
         ``∂R/∂Z = κ (I - Bᵀ H B P (∂g/∂z E + ∂g/∂ż E'))`` with the per-sample reduced-force
         Jacobians from autodiff (``2m`` forward passes); ``∂R/∂Ω`` (through the compliances,
-        the sampling instants and the force) is one JVP.
+        the sampling instants and the force) is one JVP. (Assembling ``∂R/∂Ω`` by the chain rule
+        from a forward pass in ``(t, z, ż, Ω)`` instead measured 1.2x slower on the rotor.)
         """
         (r, comp), (jw, _) = jax.jvp(
             lambda om: self._residual_and_compliance(system, x, om), (omega,), (jnp.ones_like(omega),)
@@ -258,14 +300,11 @@ class CondensedHarmonicBalance(eqx.Module):
         gz, gzd = jax.vmap(jax.jacfwd(system.reduced_force, argnums=(1, 2)), in_axes=(0, 0, 0, None))(t, z, zd, omega)
         p = aft.analysis()
         jg = _sandwich(p, gz, e, gzd, e1)  # dG/dZ
-        b = system.structure().basis
         g0, gr = _to_blocks(jg)  # (m, ncoeff, m), (R, 2m, ncoeff, m)
-        z0 = b.T @ comp.hb0 @ g0.reshape(g0.shape[0], -1)
-        hz = jnp.einsum("ni,rnj->rij", jnp.kron(jnp.eye(2), b), comp.hbr)  # (R, 2m, 2m) Bᵀ H_r B
-        zr = jnp.einsum("rij,rjk->rik", hz, gr.reshape(gr.shape[0], gr.shape[1], -1))
+        z0 = comp.z0 @ g0.reshape(g0.shape[0], -1)
+        zr = jnp.einsum("rij,rjk->rik", comp.zr, gr.reshape(gr.shape[0], gr.shape[1], -1))
         jz = _from_blocks(z0, zr).reshape(x.size, x.size)
-        kappa = self._scale(system, comp)
-        jx = kappa * (jnp.eye(x.size) - jz)
+        jx = self._scale(comp) * (jnp.eye(x.size) - jz)
         return r.ravel(), jx, jw.ravel()
 
     def jacobian(self, system: AbstractSystem, x, omega):
