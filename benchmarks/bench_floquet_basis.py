@@ -1,16 +1,14 @@
-"""The structured Floquet's low-rank accumulation: complex eigenbasis against a real block one.
+"""The structured Floquet's low-rank accumulation: the real block eigenbasis against the complex one.
 
 `_structured_monodromy` (systems with a `structure()` whose Jacobian is not piecewise constant:
 the heavy rotor with its time-varying mesh, the coupled drivelines) accumulates
-``Π (diag(d) + L R)`` in the complex eigenbasis of the constant state matrix, and that
-accumulation is most of its cost. In the basis ``X T`` of the real and imaginary parts of the
-conjugate eigenvector pairs every factor is real: ``diag(d)`` becomes 2x2 blocks, applied as
-``Re d ∘ A + s Im d ∘ A[p]`` with the partner permutation ``p``, and ``T⁻¹ L``, ``R T`` are
-real to rounding. This benchmark takes the library's own paired step factors at a branch
-point, converts them, accumulates both ways and prints the monodromies' difference, the
-leading multipliers and the time of each accumulation (interleaved rounds; the conversion is
-not timed: a real implementation would build the factors in the real basis directly). It is
-the measurement behind the next step of issue 9, not a code path of the package.
+``Π (D + L R)`` in the eigenbasis of the constant state matrix. Since 2026-12-22 that basis is
+``X T``, the real and imaginary parts of the conjugate eigenvector pairs, where every factor
+is real and ``D`` is 2x2 blocks (`floquet._LowRank`); before, it was ``X`` itself, in complex
+arithmetic. This benchmark takes the library's paired step factors at a branch point, maps
+them back to the complex basis (``L_c = T L``, ``R_c = R T⁻¹``, the same diagonal), accumulates
+both ways and prints the monodromies' difference, the multipliers' and the time of each
+accumulation in interleaved rounds (the mapping is not timed).
 
     python benchmarks/bench_floquet_basis.py [--system heavy-rotor|driveline] [--rounds 6]
 """
@@ -81,32 +79,27 @@ def main():
     factors = jax.jit(lambda c, w: F._collocation_factors(vm, spec, hb, c, w, t0, jnp.full(2 * a.steps, h / 2)))(
         coeffs, w
     )
-    paired = F._two_by_two(factors)
+    paired = F._two_by_two(spec, factors)
     lam = np.asarray(spec.lam)
     t, perm = real_basis(lam)
-    ti = np.linalg.inv(t)
+    tj, tij = jnp.asarray(t), jnp.asarray(np.linalg.inv(t))
     d, left, right = paired
-    lr = jnp.einsum("ij,kjr->kir", jnp.asarray(ti), left)
-    rr = jnp.einsum("krj,ji->kri", right, jnp.asarray(t))
-    imag = max(float(jnp.max(jnp.abs(lr.imag))) / float(jnp.max(jnp.abs(lr))), float(jnp.max(jnp.abs(rr.imag))))
-    d0 = np.asarray(d[0])
-    block = ti @ np.diag(d0) @ t
-    sign = np.array([block[j, perm[j]].real / d0[j].imag if perm[j] != j else 0.0 for j in range(lam.size)])
-    xr = np.asarray(spec.x) @ t
-    xr_re, xr_inv = jnp.asarray(xr.real), jnp.asarray(np.linalg.inv(xr.real))
-    pj, sj = jnp.asarray(perm), jnp.asarray(sign)
+    left_c = jnp.einsum("ij,kjr->kir", tj, left.astype(complex))
+    right_c = jnp.einsum("krj,ji->kri", right.astype(complex), tij)
+    x_c = spec.x.astype(complex) @ tij
+    x_c_inv = tj @ spec.xinv.astype(complex)
 
-    def real_accumulate(d, lr, rr):
+    def complex_accumulate(d, l, r):  # the accumulation before 2026-12-22
         def step(acc, f):
             d, l, r = f
-            return d.real[:, None] * acc + (sj * d.imag)[:, None] * acc[pj] + l @ (r @ acc), None
+            return d[:, None] * acc + l @ (r @ acc), None
 
-        acc, _ = jax.lax.scan(step, jnp.eye(lam.size), (d, lr, rr))
-        return xr_re @ acc @ xr_inv
+        acc, _ = jax.lax.scan(step, jnp.eye(lam.size, dtype=complex), (d, l, r))
+        return jnp.real(x_c @ acc @ x_c_inv)
 
-    f_complex = jax.jit(lambda f: F._accumulate(spec, f))
-    f_real = jax.jit(real_accumulate)
-    runs = ((f_complex, (paired,)), (f_real, (d, lr.real, rr.real)))
+    f_complex = jax.jit(complex_accumulate)
+    f_real = jax.jit(lambda f: F._accumulate(spec, f))
+    runs = ((f_complex, (d, left_c, right_c)), (f_real, (paired,)))
     mc, mr = (jax.block_until_ready(f(*args)) for f, args in runs)
     times = ([], [])
     for _ in range(a.rounds):
@@ -123,7 +116,7 @@ def main():
         f"{left.shape[-1]} per paired step, {left.shape[0]} paired steps, point {float(system.omega_to_hz(w)):.1f} Hz"
     )
     print(
-        f"  real-basis factors: largest relative imaginary part {imag:.1e}; monodromy difference "
+        f"  monodromy difference "
         f"{float(jnp.max(jnp.abs(mc - mr))):.1e} (scale {float(jnp.max(jnp.abs(mc))):.1f}); multipliers "
         f"(rigid modes removed) differ by {np.max(np.abs(mu_c - mu_r)):.1e}, largest |mu| {np.abs(mu_c[0]):.10f}"
     )

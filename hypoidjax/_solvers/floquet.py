@@ -29,7 +29,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Complex, Float
+from jaxtyping import Array, Bool, Complex, Float, Int
 
 from .. import _linalg
 from .._fourier import basis, derivative_matrix
@@ -168,28 +168,67 @@ def _state_at_phases(hb, coeffs, omega, phase):
 
 
 class _LowRank(eqx.Module):
-    """The variational equation of a `structure()` in its spectrum's eigenbasis.
+    """The variational equation of a `structure()` in its spectrum's real block eigenbasis.
 
     ``A(t) = A_g + [0; M⁻¹B_a] J(t) [B_aᵀ 0; 0 B_aᵀ]`` with ``B_a = [B, u]`` and
     ``J(t) = [[∂g/∂z, 0, ∂g/∂ż, 0], [0, ω_g² I, 0, 0]]`` (the reduced force's Jacobians and the
-    grounding of the rigid modes given back); in the eigenbasis ``A_g`` is ``diag(λ)``.
+    grounding of the rigid modes given back). The basis is ``X T``: for each conjugate pair of
+    eigenvectors ``x, x̄`` the columns ``Re x, Im x`` (a real eigenvector as it is), so every
+    factor is real and a function ``f`` of ``λ`` with ``f(λ̄) = conj f(λ)`` (``e^{λh}``, the
+    collocation weights) acts as 2x2 blocks ``[[Re f, Im f], [-Im f, Re f]]``:
+    ``(T⁻¹ diag(f) T) a = Re f ∘ a + Im f ∘ a[pair]`` (`_block_left`). Real arithmetic
+    accumulates the monodromy 4-6x faster than the complex eigenbasis on this CPU
+    (`benchmarks/bench_floquet_basis.py`).
     """
 
     lam: Complex[Array, " n2"]
-    x: Complex[Array, "n2 n2"]
-    xinv: Complex[Array, "n2 n2"]
-    u_in: Complex[Array, "n2 ma"]  # X⁻¹ [0; M⁻¹ B_a]
-    v_q: Complex[Array, "ma n2"]  # B_aᵀ X[:ndof]
-    v_v: Complex[Array, "ma n2"]  # B_aᵀ X[ndof:]
+    x: Float[Array, "n2 n2"]  # X T
+    xinv: Float[Array, "n2 n2"]  # T⁻¹ X⁻¹
+    u_in: Float[Array, "n2 ma"]  # T⁻¹ X⁻¹ [0; M⁻¹ B_a]
+    v_q: Float[Array, "ma n2"]  # B_aᵀ X[:ndof] T
+    v_v: Float[Array, "ma n2"]  # B_aᵀ X[ndof:] T
+    pair: Int[Array, " n2"]  # the index of each eigenvalue's conjugate (itself if real)
     ground: Float[Array, ""]  # ω_g²
+
+
+def _real_columns(lam, a):
+    """``a T`` for complex columns ``a (.., 2n)`` in eigenvalue order: ``Re`` for ``Im λ ≥ 0``, ``-Im`` below."""
+    return jnp.where(lam.imag < 0, -a.imag, a.real)
+
+
+def _real_rows(lam, a):
+    """``T⁻¹ a`` for complex rows ``a (2n, ..)``: ``2 Re`` for ``Im λ > 0``, ``2 Im`` below, ``Re`` if real."""
+    w = lam[(...,) + (None,) * (a.ndim - 1)]
+    return jnp.where(w.imag > 0, 2 * a.real, jnp.where(w.imag < 0, 2 * a.imag, a.real))
+
+
+def _block_left(spec: "_LowRank", f, a):
+    """``(T⁻¹ diag(f) T) a`` for `f` ``(..., 2n)`` and `a` ``(..., 2n, c)``: ``Re f ∘ a + Im f ∘ a[pair]``."""
+    return f.real[..., None] * a + f.imag[..., None] * a[..., spec.pair, :]
+
+
+def _block_right(spec: "_LowRank", f, a):
+    """``a (T⁻¹ diag(f) T)`` for `a`, `f` ``(..., 2n)``: ``(a Bd)_k = a_k Re f_k + (a Im f)_{pair(k)}``."""
+    return a * f.real + jnp.take(a * f.imag, spec.pair, axis=-1)
 
 
 def _low_rank(vm) -> _LowRank:
     s = vm.structure().with_spectrum()
     spec = s.spectrum
     n = vm.ndof
+    lam = spec.lam
     b = jnp.concatenate([s.basis, spec.ground_modes], axis=1).astype(spec.x.dtype)
-    return _LowRank(spec.lam, spec.x, spec.xinv, spec.win @ b, b.T @ spec.x[:n], b.T @ spec.x[n:], spec.ground)
+    pair = jnp.argmin(jnp.abs(lam[None, :] - jnp.conj(lam)[:, None]), axis=1)
+    return _LowRank(
+        lam,
+        _real_columns(lam, spec.x),
+        _real_rows(lam, spec.xinv),
+        _real_rows(lam, spec.win @ b),
+        _real_columns(lam, b.T @ spec.x[:n]),
+        _real_columns(lam, b.T @ spec.x[n:]),
+        pair,
+        spec.ground,
+    )
 
 
 _GAUSS = (0.5 - math.sqrt(3.0) / 6.0, 0.5 + math.sqrt(3.0) / 6.0)
@@ -247,13 +286,13 @@ def _collocation_factors(vm, spec: _LowRank, hb, coeffs, omega, t0, h, weights=N
     jr = _reduced_jacobians(vm, spec, tn.ravel(), q, v, omega)
     jr = jr.reshape(t0.shape[0], 2, *jr.shape[1:])  # (k, 2, ma, 2n)
     ez, ec, a, bw = _stage_weights(h[:, None] * spec.lam[None, :]) if weights is None else weights
-    hh = h[:, None, None].astype(spec.x.dtype)
+    hh = h[:, None, None]
     uin = spec.u_in[None]
-    blocks = [[hh * (jr[:, i] @ (a[i][j][:, :, None] * uin)) for j in range(2)] for i in range(2)]
+    blocks = [[hh * (jr[:, i] @ _block_left(spec, a[i][j], uin)) for j in range(2)] for i in range(2)]
     ma = spec.u_in.shape[1]
     s = jnp.eye(2 * ma) - jnp.block(blocks)
-    r0 = jnp.concatenate([jr[:, 0] * ec[0][:, None, :], jr[:, 1] * ec[1][:, None, :]], axis=1)
-    left = jnp.concatenate([bw[0][:, :, None] * uin, bw[1][:, :, None] * uin], axis=2) * hh
+    r0 = jnp.concatenate([_block_right(spec, ec[i][:, None, :], jr[:, i]) for i in range(2)], axis=1)
+    left = jnp.concatenate([_block_left(spec, bw[0], uin), _block_left(spec, bw[1], uin)], axis=2) * hh
     sinv = _linalg.inv(s)  # (k, 2 ma, 2 ma): cheaper than eliminating with the 2n columns of r0
     return ez, left, sinv @ r0
 
@@ -279,11 +318,11 @@ def _structured_monodromy(vm, hb, coeffs, omega, n_steps):
         factors = _collocation_factors(vm, spec, hb, coeffs, omega, start, width, weights)
         if saltation is not None:
             a, b = saltation
-            sl = (spec.xinv @ a.T.astype(spec.x.dtype)).T  # (k, 2n): X⁻¹ Δf / denominator
-            sr = b.astype(spec.x.dtype) @ spec.x  # (k, 2n): ∇gᵀ X
-            factors = _fold_saltation(*factors, sl, sr)
+            sl = (spec.xinv @ a.T).T  # (k, 2n): X⁻¹ Δf / denominator
+            sr = b @ spec.x  # (k, 2n): ∇gᵀ X
+            factors = _fold_saltation(spec, *factors, sl, sr)
         # Two intervals per scan step: half the sequential steps.
-        return _accumulate(spec, _two_by_two(factors))
+        return _accumulate(spec, _two_by_two(spec, factors))
 
     return _stepped(vm, hb, coeffs, omega, n_steps, propagate)
 
@@ -293,20 +332,20 @@ def _accumulate(spec: _LowRank, factors):
 
     def step(acc, f):
         d, l, r = f
-        return d[:, None] * acc + l @ (r @ acc), None
+        return _block_left(spec, d, acc) + l @ (r @ acc), None
 
     acc, _ = jax.lax.scan(step, jnp.eye(spec.lam.shape[0], dtype=spec.x.dtype), factors)
-    return jnp.real(spec.x @ acc @ spec.xinv)
+    return spec.x @ acc @ spec.xinv
 
 
-def _fold_saltation(d, l, r, a, b):
+def _fold_saltation(spec, d, l, r, a, b):
     """``(I + a bᵀ)(D + L R) = D + [L + a (bᵀL), a] [R; (b D)ᵀ]`` for arrays of intervals."""
     bl = jnp.einsum("kj,kjr->kr", b, l)
     left = jnp.concatenate([l + a[:, :, None] * bl[:, None, :], a[:, :, None]], axis=2)
-    return d, left, jnp.concatenate([r, (b * d)[:, None, :]], axis=1)
+    return d, left, jnp.concatenate([r, _block_right(spec, d, b)[:, None, :]], axis=1)
 
 
-def _two_by_two(f):
+def _two_by_two(spec, f):
     """Products of consecutive factors ``(D₂ + L₂R₂)(D₁ + L₁R₁) = D₂D₁ + [D₂L₁ + L₂(R₂L₁), L₂] [R₁; R₂D₁]``
     (an odd count gets an identity factor appended)."""
     d, l, r = f
@@ -317,8 +356,8 @@ def _two_by_two(f):
             jnp.concatenate([r, 0 * r[:1]]),
         )
     d1, l1, r1, d2, l2, r2 = d[0::2], l[0::2], r[0::2], d[1::2], l[1::2], r[1::2]
-    left = jnp.concatenate([d2[:, :, None] * l1 + l2 @ (r2 @ l1), l2], axis=2)
-    return d2 * d1, left, jnp.concatenate([r1, r2 * d1[:, None, :]], axis=1)
+    left = jnp.concatenate([_block_left(spec, d2, l1) + l2 @ (r2 @ l1), l2], axis=2)
+    return d2 * d1, left, jnp.concatenate([r1, _block_right(spec, d1[:, None, :], r2)], axis=1)
 
 
 def _interval_weights(lam, width, standard, half, few):
