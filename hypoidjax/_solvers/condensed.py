@@ -218,9 +218,7 @@ class CondensedHarmonicBalance(eqx.Module):
         rhs = jnp.concatenate([jnp.broadcast_to(b, (wr.shape[0], n, m)), (fc - 1j * fs)[:, :, None]], axis=2)
         q = harmonic_compliance(spec, wr, rhs.astype(spec.x.dtype))  # (R, n, m + 1)
         hb_, qe = q[:, :, :m], q[:, :, m]
-        hbr = jnp.concatenate(
-            [jnp.concatenate([hb_.real, hb_.imag], axis=2), jnp.concatenate([-hb_.imag, hb_.real], axis=2)], axis=1
-        )
+        hbr = _real_block(hb_)
         qer = jnp.concatenate([qe.real, -qe.imag], axis=1)
         return _Compliance(q0[:, :m], hbr, _from_blocks(q0[:, m], qer), lam0[:, m], lam0[:, :m])
 
