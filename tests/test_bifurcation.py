@@ -204,6 +204,28 @@ def test_folds_located_coarsely_first_give_the_points_of_locating_each_fully(mon
         assert np.array_equal(np.asarray(p.coeffs), np.asarray(q.coeffs)) and bool(p.converged)
 
 
+def test_locating_in_batches_of_any_size_gives_the_same_points(monkeypatch):
+    """The brackets are located `LOCATE_BATCH` to a compiled call (padding slots stop at once):
+    in batches of 3 (the TE 0.225 pair's 10 fold brackets in four calls, the peak's sides in a
+    later call than the brackets) the located points and the peak are bit for bit those of one
+    batch, and each is converged."""
+    from hypoidjax._solvers import continuation as C
+    from hypoidjax._solvers.bifurcation import _locate_points
+
+    system = hj.preset("ch4-te-0.225")
+    one = hj.continuation(system, 0.2, 2.5, harmonics=8)
+    calls = []
+    monkeypatch.setattr(C, "LOCATE_BATCH", 3)
+    monkeypatch.setattr(C, "_locate_points", lambda *a: calls.append(a[2].shape[0]) or _locate_points(*a))
+    small = hj.continuation(system, 0.2, 2.5, harmonics=8)
+    assert len(C._brackets(one, True)) + 2 > 3 and len(calls) >= 4 and set(calls) == {3}
+    assert len(one.bifurcations()) >= 3
+    for p, q in zip(one.bifurcations() + [one.peak()], small.bifurcations() + [small.peak()], strict=True):
+        assert (p.kind, p.index, float(p.omega)) == (q.kind, q.index, float(q.omega)) and bool(p.converged)
+        assert np.array_equal(np.asarray(p.coeffs), np.asarray(q.coeffs))
+        assert np.array_equal(np.asarray(p.multipliers), np.asarray(q.multipliers))
+
+
 def test_a_merge_within_the_coarse_tolerance_of_its_threshold_is_undecided():
     """`_merge_is_decided` refuses coarse folds whose clusters or extremes could change within
     twice their tolerance (they are then all located to `omega_tol` before merging)."""

@@ -447,19 +447,59 @@ def _locate_point(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: Bracke
     return point_fields(hb, u, mu, g, ok, coeffs, opts.dof), k
 
 
+#: Brackets per call of `_locate_points` (a static shape: one compiled program for any count;
+#: more brackets take more calls). The light rotor's branch has 31 brackets and two peak sides.
+LOCATE_BATCH = 32
+
+
+@eqx.filter_jit
+def _locate_points(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds):
+    """`_locate_point` for a batch of brackets, one after the other in one program.
+
+    Every array of the arguments but `system` and `hb` has a leading batch axis, `opts`'s
+    included (so that each bracket has its own `omega_tol` and `multipliers`). A batch of one
+    call replaces a call per bracket: on the light rotor's branch (35 brackets and peak sides)
+    the dispatch and the host's work per call were a third of locating. A slot whose `ends`
+    are known with test values 0 is padding: its loop stops before the first iteration.
+
+    **Returns:** ``(fields, iterations)``: a list of each slot's `point_fields` (the program
+    splits them: separate buffers cost nothing to return, while slicing the stacked ones or
+    moving them back to the device cost about 0.1 ms per array on this CPU) and the
+    iterations ``(batch,)``.
+    """
+    system = system.frozen()
+    fields, k = jax.lax.map(lambda a: _locate_point(system, hb, *a), (u_a, u_b, kind, opts, ends))
+    return [jax.tree_util.tree_map(lambda x: x[j], fields) for j in range(u_a.shape[0])], k
+
+
 def locate_options(
-    hb, tol=1e-8, omega_tol=1e-9, stability=True, floquet_steps=None, dof=0, newton_steps=12, max_iterations=60
+    hb,
+    tol=1e-8,
+    omega_tol=1e-9,
+    stability=True,
+    floquet_steps=None,
+    dof=0,
+    newton_steps=12,
+    max_iterations=60,
+    multipliers=True,
+    batch: int | None = None,
 ) -> _LocateOptions:
-    """The options of the compiled locator `_locate` (see [`hypoidjax.locate_bifurcation`][])."""
+    """The options of the compiled locator `_locate` (see [`hypoidjax.locate_bifurcation`][]);
+    with `batch`, those of `batch` brackets for `_locate_points` (host arrays with a leading
+    batch axis; `omega_tol` and `multipliers` may be given per bracket)."""
+    if batch is None:
+        put = device_array
+    else:
+        put = lambda x, dtype=float: np.broadcast_to(np.asarray(x, dtype), (batch,))
     return _LocateOptions(
         floquet_steps=floquet_steps or default_floquet_steps(hb),
         stability=stability,
         dof=dof,
         newton_steps=newton_steps,
         max_iterations=max_iterations,
-        tol=device_array(tol),
-        omega_tol=device_array(omega_tol),
-        multipliers=device_array(True, bool),
+        tol=put(tol),
+        omega_tol=put(omega_tol),
+        multipliers=put(multipliers, bool),
     )
 
 

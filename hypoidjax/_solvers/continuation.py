@@ -37,9 +37,11 @@ from .._system import AbstractSystem
 from .._validation import check_int
 from .bifurcation import (
     KINDS,
+    LOCATE_BATCH,
+    PEAK,
     BifurcationPoint,
     BracketEnds,
-    _locate_point,
+    _locate_points,
     bordered_newton,
     branch_tests,
     locate_options,
@@ -569,10 +571,13 @@ def _fold_neighbours(brackets: list, omega, merge: float) -> set[int]:
 _COARSE_OMEGA_TOL = 1e-6
 
 
-def _locate_opts(hb, opts: _Options, omega_tol: float):
+def _locate_opts(hb, opts: _Options, omega_tol, multipliers=True):
+    """The options of `LOCATE_BATCH` brackets (`omega_tol`, `multipliers`: per bracket or one for all)."""
+    tol = float(np.asarray(opts.tol))
     return locate_options(
-        hb, float(opts.tol), omega_tol, opts.stability, opts.floquet_steps, opts.dof, opts.newton_steps
-    )
+        hb, tol, omega_tol, opts.stability, opts.floquet_steps, opts.dof, opts.newton_steps,
+        multipliers=multipliers, batch=LOCATE_BATCH,
+    )  # fmt: skip
 
 
 def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_merge: float, locate_fn=None) -> Branch:
@@ -584,29 +589,36 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     unknowns = np.asarray(branch.unknowns)[:n]
     omega = np.asarray(branch.omega)[:n]
     u = np.concatenate([unknowns, omega[:, None]], axis=1)
-    lopts = _locate_opts(hb, opts, omega_tol)
     coarse_tol = max(omega_tol, _COARSE_OMEGA_TOL)
-    # A coarse fold only decides a merge (the folds kept are located again): no multipliers.
-    coarse_opts = eqx.tree_at(
-        lambda o: (o.omega_tol, o.multipliers), lopts, (device_array(coarse_tol), device_array(False, bool))
-    )
-    fn = _locate_point if locate_fn is None else locate_fn
-
+    fn = _locate_points if locate_fn is None else locate_fn
     mu = np.asarray(branch.multipliers)[:n]
     domega_ds = np.asarray(branch.domega_ds)[:n]
     tests = branch_tests(mu, domega_ds)  # the brackets' signs and their ends' test values
 
-    def locate(a, b, kind, options=lopts) -> BifurcationPoint:
-        """The point located between branch points `a` and `b` (recorded at `b`). The ends of a
+    def locate(requests) -> list[BifurcationPoint]:
+        """The points located between branch points ``a`` and ``b`` (recorded at ``b``) for
+        each request ``(a, b, kind, coarse)``, `LOCATE_BATCH` to a compiled call. The ends of a
         fold, period-doubling or Neimark-Sacker bracket are the branch's points, whose test
-        values and multipliers the branch holds; a peak's RMS slope is evaluated at its ends."""
-        k = KINDS.index(kind)
-        known = kind != "peak"
-        g = tests[[a, b], k] if known else np.zeros(2)
-        ends = BracketEnds(g, mu[[a, b]], np.asarray(known))
-        ua, ub, ends = jax.device_put((u[a], u[b], ends))
-        fields, _ = fn(system, hb, ua, ub, device_array(k, int), options, ends)
-        return BifurcationPoint(kind=kind, index=b, **fields)
+        values and multipliers the branch holds; a peak's RMS slope is evaluated at its ends.
+        A coarse fold only decides a merge (the folds kept are located again): located to
+        `coarse_tol`, without multipliers."""
+        out = []
+        for c in range(0, len(requests), LOCATE_BATCH):
+            chunk = requests[c : c + LOCATE_BATCH]
+            pad = LOCATE_BATCH - len(chunk)
+            a, b = (np.array([r[j] for r in chunk] + [0] * pad) for j in (0, 1))
+            k = np.array([KINDS.index(r[2]) for r in chunk] + [KINDS.index("fold")] * pad)
+            coarse = np.array([r[3] for r in chunk] + [False] * pad)
+            real = np.arange(LOCATE_BATCH) < len(chunk)
+            # Padding: known ends with test values 0 and no multipliers stop before any iteration.
+            known = (k != PEAK) & real
+            ab = np.stack([a, b], 1)
+            g = np.where(known[:, None], tests[ab, np.minimum(k, PEAK - 1)[:, None]], 0.0)
+            ends = BracketEnds(g, mu[ab], known | ~real)
+            batch = _locate_opts(hb, opts, np.where(coarse, coarse_tol, omega_tol), ~coarse & real)
+            fields, _ = fn(system, hb, u[a], u[b], k, batch, ends)
+            out += [BifurcationPoint(kind=r[2], index=r[1], **f) for r, f in zip(chunk, fields)]
+        return out
 
     brackets = _brackets(branch, opts.stability, tests)
     # Folds that may merge (the back-and-forth at impact corners: 22 of the light rotor's 26
@@ -614,15 +626,29 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     # them when no fold within the coarse tolerance could change it, and only the folds it keeps
     # are located to `omega_tol`. Otherwise every fold is located to `omega_tol`, as before.
     rough = _fold_neighbours(brackets, omega, fold_merge) if fold_merge > 0 and coarse_tol > omega_tol else set()
-    located = []
-    for i, kind in brackets:
-        pt = locate(i - 1, i, kind, coarse_opts if i in rough and kind == "fold" else lopts)
-        if kind == "neimark-sacker" and not _is_neimark_sacker(pt.multipliers):
-            continue
-        located.append(pt)
+    rms = np.asarray(branch.rms)[:n]
+    k = int(np.argmax(rms))
+    # The RMS is only piecewise smooth along an AFT branch (samples crossing a kink of the
+    # force), so the slope can change sign more than once between two points: the peak is the
+    # largest of the grid maximum and the located maxima on both sides of it.
+    sides = [(a, b, "peak", False) for a, b in ((k - 1, k), (k, k + 1)) if 0 <= a and b < n]
+    # Two calls at most where the brackets fit one: the first locates them (and the peak's
+    # sides where they fit too), the second the coarse folds again and the peak's sides.
+    early = sides if len(brackets) + len(sides) <= LOCATE_BATCH else []
+    first = locate([(i - 1, i, kind, i in rough and kind == "fold") for i, kind in brackets] + early)
+    candidates = first[len(brackets) :]
+    located = [pt for pt in first[: len(brackets)] if pt.kind != "neimark-sacker" or _is_neimark_sacker(pt.multipliers)]
 
     def refine(points):  # the coarse folds among `points` located again to omega_tol
-        return [locate(p.index - 1, p.index, "fold") if p.kind == "fold" and p.index in rough else p for p in points]
+        nonlocal candidates
+        again = [j for j, p in enumerate(points) if p.kind == "fold" and p.index in rough]
+        late = [] if early else sides
+        fine = locate([(points[j].index - 1, points[j].index, "fold", False) for j in again] + late)
+        candidates = candidates + fine[len(again) :]
+        points = list(points)
+        for j, p in zip(again, fine):
+            points[j] = p
+        return points
 
     folds = [p for p in located if p.kind == "fold"]
     coarse = [p for p in folds if p.index in rough]
@@ -634,18 +660,11 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     label = np.zeros(opts.max_points, int)
     for pt in located:
         label[pt.index] = BIFURCATION_LABELS.index(pt.kind)
-    rms = np.asarray(branch.rms)[:n]
-    k = int(np.argmax(rms))
     mu_k = np.asarray(branch.multipliers)[k]
     peak = _point_record(hb, "peak", k, u[k], mu_k, np.nan, True, np.asarray(branch.coeffs)[k], opts.dof)
-    # The RMS is only piecewise smooth along an AFT branch (samples crossing a kink of the
-    # force), so the slope can change sign more than once between two points: take the largest
-    # of the grid maximum and the located maxima on both sides of it.
-    for a, b in ((k - 1, k), (k, k + 1)):
-        if 0 <= a and b < n:
-            cand = locate(a, b, "peak")
-            if bool(cand.converged) and float(cand.rms) > float(peak.rms):
-                peak = cand
+    for cand in candidates:
+        if bool(cand.converged) and float(cand.rms) > float(peak.rms):
+            peak = cand
     return eqx.tree_at(
         lambda b: (b.label, b.located, b.peak_point),
         branch,
@@ -814,11 +833,13 @@ def timed_continuation(system: AbstractSystem, omega_min: float, omega_max: floa
 
 
 def _locator_args(system, args, opts: _Options, omega_tol: float) -> tuple:
-    """The arguments the bifurcation locator of this branch is compiled for."""
+    """The arguments the bifurcation locator of this branch is compiled for (a batch of
+    `LOCATE_BATCH` brackets)."""
     hb = args[1]
-    u = jax.device_put(np.zeros(args[5].size + 1))
-    ends = jax.device_put(unknown_ends(system))
-    return (_frozen_like(system), hb, u, u, jax.device_put(np.asarray(0)), _locate_opts(hb, opts, omega_tol), ends)
+    batch = lambda x: np.broadcast_to(np.asarray(x), (LOCATE_BATCH, *np.shape(x)))
+    u = np.zeros((LOCATE_BATCH, args[5].size + 1))
+    ends = jax.tree_util.tree_map(batch, unknown_ends(system))
+    return (_frozen_like(system), hb, *jax.device_put((u, u, batch(0), _locate_opts(hb, opts, omega_tol), ends)))
 
 
 def _frozen_like(system):
@@ -834,7 +855,7 @@ def _timed_locator(largs: tuple):
     (compiled, or read back from the store: a deserialisation in XLA, 0.2-1.3 s on this CPU for
     these programs; both release the GIL)."""
     t0 = time.perf_counter()
-    fn, _ = compiled_program(_locate_point, largs, "locate")
+    fn, _ = compiled_program(_locate_points, largs, "locate")
     return fn, time.perf_counter() - t0
 
 
