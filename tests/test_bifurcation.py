@@ -244,15 +244,20 @@ def test_a_merge_within_the_coarse_tolerance_of_its_threshold_is_undecided():
 
 
 def _shoot(system, y, omega, iters=8):
-    """Periodic orbit by Newton on the period map ``P(y) - y`` (diffrax, central differences)."""
+    """Periodic orbit by Newton on the period map ``P(y) - y`` (diffrax, central differences).
+
+    The difference step is 1e-4: with the default 1e-6 the adaptive steps through the impacts
+    make the period map rough at the integration tolerance: det(Φ + I) moved by 6e-5 for a
+    2e-13 change of Ω, and the secant's zero by up to 1e-4 (2e-7 - 5e-7 from the harmonic
+    balance's at 1e-4 and 1e-5)."""
     from hypoidjax._solvers.floquet import _period_map
 
     period = system.period(jnp.asarray(omega))
     for _ in range(iters):
         py = _period_map(system, y[None], jnp.asarray(omega), period, 1e-11)[0]
-        mono = hj.flow_monodromy(system, y, omega)
+        mono = hj.flow_monodromy(system, y, omega, eps=1e-4)
         y = y - jnp.linalg.solve(mono - jnp.eye(y.shape[0]), py - y)
-    return y, hj.flow_monodromy(system, y, omega)
+    return y, hj.flow_monodromy(system, y, omega, eps=1e-4)
 
 
 @pytest.mark.slow
@@ -280,4 +285,4 @@ def test_baseline_period_doubling_points_against_shooting():
     for _ in range(6):
         w2 = w1 - g1 * (w1 - w0) / (g1 - g0)
         w0, g0, w1, g1 = w1, g1, w2, test_fn(w2)
-    assert abs(w1 - w_hbm) < 5e-5  # measured 4e-6 (R = 16 truncation)
+    assert abs(w1 - w_hbm) < 5e-6  # measured 2e-7 - 5e-7 (R = 16 truncation; the secant's noise)
