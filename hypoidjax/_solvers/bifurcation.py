@@ -301,12 +301,14 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
     # cost of an evaluation).
     needs_mu = (kind == KINDS.index("period-doubling")) | (kind == KINDS.index("neimark-sacker"))
 
-    def corrected(s, near, s_near):
+    def corrected(s, near, s_near, t_near):
         """The curve point in the plane ``d · (u - u_a) = s``, and its tangent, from the
-        predictor `near` + (s - `s_near`) d in that plane (`near`: the corrected point at
-        `s_near` nearest the iterates; on the light rotor 2.55 Newton passes per iterate instead of
-        2.96 from the chord)."""
-        u_pred = near + (s - s_near) * d
+        predictor on the tangent `t_near` at `near` (the corrected point at `s_near` nearest the
+        iterates), where it meets that plane; along the chord ``d`` where `t_near` is not known
+        (``d`` itself) or far from ``d``."""
+        dt = jnp.dot(d, t_near)
+        along = jnp.where(dt > 0.5, t_near / jnp.where(dt > 0.5, dt, 1.0), d)
+        u_pred = near + (s - s_near) * along
         u, _, ok, jx, jw = bordered_newton(system, hb, shape, u_pred, d, opts.tol, opts.newton_steps)
         return u, tangent(jx, jw, d), ok
 
@@ -329,7 +331,7 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         s = jnp.where(phase == _END_A, 0.0, jnp.where(phase == _END_B, length, jnp.where(final, c["s"], falsi)))
         # The last pass solves the located point again (the same s, so the same point): at the
         # top of the loop body the corrector runs faster than behind a conditional.
-        u, t, ok = corrected(s, c["u"], c["s"])
+        u, t, ok = corrected(s, c["u"], c["s"], c["t"])
         if opts.stability:
             mu = jax.lax.cond(
                 needs_mu | final,
@@ -377,6 +379,7 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
             side=jnp.where(in_falsi, jnp.where(right, 1, -1), side),
             s=jnp.where(keep_a | final, c["s"], s),
             u=jnp.where(keep_a | final, c["u"], u),
+            t=jnp.where(keep_a | final, c["t"], t),
             mu=jnp.where(keep_a, c["mu"], mu),
             g=jnp.where(keep_a | final, c["g"], g),
             ok=jnp.where(final, c["ok"], jnp.where(phase == _END_A, ok, c["ok"] & ok)),
@@ -403,6 +406,7 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         side=jnp.asarray(0),
         s=jnp.where(known & ~take_a, length, zero),
         u=jnp.where(known & ~take_a, u_b, u_a),
+        t=d,
         mu=jnp.where(known, jnp.where(take_a, ends.mu[0], ends.mu[1]), nan_mu),
         g=jnp.where(known, jnp.where(take_a, ga, gb), zero),
         ok=jnp.asarray(True),
