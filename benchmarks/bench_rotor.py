@@ -11,7 +11,8 @@
   change that control the step are measured in different unknowns (every DOF's harmonics
   against the mesh coordinates'), so the points are not the same (their Ω differ by up to
   the printed value) and the ratio compares the cost of the same number of points: with
-  Floquet and locating, with Floquet alone, and the harmonic balance alone.
+  Floquet and locating, with Floquet alone, and the harmonic balance alone; the best of
+  `--interleaved` runs of each, full and condensed in alternation.
 - **(c) NI**: `steady_state` (Dopri8, rtol = atol = 1e-10, `--ni-transient` transient +
   10 recorded mesh periods) at `--ni-points` frequencies of the branch, warm, scaled to the
   branch's number of points.
@@ -24,7 +25,7 @@
   state) against a per-point monodromy loop, `--floquet-rounds` interleaved rounds.
 
     python benchmarks/bench_rotor.py [--harmonics 8] [--full-points 30] [--ni-points 3] [--dense-points 40]
-        [--floquet-rounds 10]
+        [--floquet-rounds 10] [--interleaved 7]
 """
 
 import argparse
@@ -51,6 +52,16 @@ def best(fn, repeats):
     return min(timed(fn)[1] for _ in range(repeats))
 
 
+def best_interleaved(fns, repeats):
+    """The best of `repeats` runs of each of `fns`, run in alternation (this machine's speed
+    drifts by up to 1.5x within minutes: a ratio of two separate bests can be off by that)."""
+    times = [[] for _ in fns]
+    for _ in range(repeats):
+        for t, fn in zip(times, fns):
+            t.append(timed(fn)[1])
+    return [min(t) for t in times]
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--harmonics", type=int, default=8)
@@ -58,6 +69,7 @@ def main():
     ap.add_argument("--ni-points", type=int, default=3)
     ap.add_argument("--ni-transient", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--interleaved", type=int, default=7, help="alternating repeats of (b)'s full and condensed runs")
     ap.add_argument("--dense-points", type=int, default=40)
     ap.add_argument("--floquet-rounds", type=int, default=10)
     args = ap.parse_args()
@@ -96,9 +108,10 @@ def main():
     k = args.full_points
     full = HarmonicBalance(r)
     _, full_cold = timed(lambda: branch(full, k)().omega)
-    full_warm = best(lambda: branch(full, k)().omega, args.repeats)
     _, cond_k_cold = timed(lambda: branch(cond, k)().omega)
-    cond_warm_k = best(lambda: branch(cond, k)().omega, args.repeats)
+    full_warm, cond_warm_k = best_interleaved(
+        [lambda: branch(full, k)().omega, lambda: branch(cond, k)().omega], args.interleaved
+    )
     bf, bk = branch(full, k)(), branch(cond, k)()
     same = float(np.max(np.abs(np.asarray(bf.omega) - np.asarray(bk.omega))))
     print(
@@ -107,11 +120,17 @@ def main():
         f"the points' Ω differ by up to {same:.1e}: different step sequences)"
     )
     plain = dict(stability=False, locate=False)
-    full_hbm = best(lambda: branch(full, k, **plain)().omega, args.repeats + 1)
-    cond_hbm = best(lambda: branch(cond, k, **plain)().omega, args.repeats + 1)
     nolocate = dict(locate=False)
-    full_fl = best(lambda: branch(full, k, **nolocate)().omega, args.repeats + 1)
-    cond_fl = best(lambda: branch(cond, k, **nolocate)().omega, args.repeats + 1)
+    branch(full, k, **plain)(), branch(cond, k, **plain)(), branch(full, k, **nolocate)(), branch(cond, k, **nolocate)()
+    full_hbm, cond_hbm, full_fl, cond_fl = best_interleaved(
+        [
+            lambda: branch(full, k, **plain)().omega,
+            lambda: branch(cond, k, **plain)().omega,
+            lambda: branch(full, k, **nolocate)().omega,
+            lambda: branch(cond, k, **nolocate)().omega,
+        ],
+        args.interleaved,
+    )
     print(
         f"    with Floquet, without locating: full {full_fl:.3f} s vs condensed {cond_fl:.3f} s -> "
         f"{full_fl / cond_fl:.1f}x; harmonic balance alone: full {full_hbm:.3f} s vs condensed "

@@ -103,6 +103,10 @@ def test_locate_bifurcation_evaluating_its_ends_gives_the_branch_located_folds(d
             assert float(v[-1]) == pytest.approx(float(p.omega), abs=1e-9)
             modulus = lambda m: np.sort(np.abs(np.asarray(m)))
             assert modulus(mu) == pytest.approx(modulus(p.multipliers), abs=1e-8)
+    # Ends of one sign bracket no zero: no iteration, not converged (one side of an RMS peak).
+    v, _, g, ok, k = hj.locate_bifurcation(duff, coarse.hb, u[0], u[1], "fold")
+    assert not bool(ok) and int(k) == 0
+    assert min(abs(float(v[-1]) - float(u[i, -1])) for i in (0, 1)) < 1e-8
     with pytest.raises(ValueError, match="kind='turn'"):
         hj.locate_bifurcation(duff, coarse.hb, u[0], u[1], "turn")
 
