@@ -316,10 +316,15 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         return jax.jvp(lambda uu: _rms(system, hb, uu, shape, opts.dof), (u,), (t,))[1]
 
     def going_on(k, sa, wa, sb, wb, ga, gb):
-        return (k < opts.max_iterations) & ~_closed(sa, wa, sb, wb, opts) & (ga != 0) & (gb != 0)
+        # Ends of one sign bracket no zero (one side of a peak, mostly): the search would only
+        # halve the bracket to `omega_tol` (18 iterations on the light rotor) for a point that
+        # is not converged and is discarded.
+        bracketed = jnp.sign(ga) != jnp.sign(gb)
+        return (k < opts.max_iterations) & ~_closed(sa, wa, sb, wb, opts) & (ga != 0) & (gb != 0) & bracketed
 
-    def after_search(go):  # the phase after the ends or an iterate
-        last = jnp.where(opts.multipliers, _FINAL, _DONE) if opts.stability else _DONE
+    def after_search(go, ga, gb):  # the phase after the ends or an iterate
+        wanted = opts.multipliers & (jnp.sign(ga) != jnp.sign(gb))  # not for a point without a zero
+        last = jnp.where(wanted, _FINAL, _DONE) if opts.stability else _DONE
         return jnp.where(go, _FALSI, jnp.where(needs_mu, _DONE, last))
 
     def body(c):
@@ -365,7 +370,9 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         nxt = jnp.where(
             phase == _END_A,
             _END_B,
-            jnp.where(final, _DONE, after_search(going_on(k, sa_new, wa_new, sb_new, wb_new, ga_new, gb_new))),
+            jnp.where(
+                final, _DONE, after_search(going_on(k, sa_new, wa_new, sb_new, wb_new, ga_new, gb_new), ga_new, gb_new)
+            ),
         )
         return dict(
             phase=nxt,
@@ -393,7 +400,7 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
     ga, gb = jnp.where(known, ends.g[0], 0.0), jnp.where(known, ends.g[1], 0.0)
     wa, wb = jnp.where(known, u_a[-1], 0.0), jnp.where(known, u_b[-1], 0.0)
     take_a = jnp.abs(ga) <= jnp.abs(gb)
-    start = after_search(going_on(0, zero, wa, length, wb, ga, gb))
+    start = after_search(going_on(0, zero, wa, length, wb, ga, gb), ga, gb)
     init = dict(
         phase=jnp.where(known, start, _END_A),
         k=jnp.asarray(0),
