@@ -275,6 +275,11 @@ def _closed(sa, wa, sb, wb, opts):
     return (jnp.abs(wb - wa) <= opts.omega_tol) & (sb - sa <= jnp.sqrt(opts.omega_tol))
 
 
+def _opposite(ga, gb):
+    """Whether test values `ga`, `gb` at a bracket's ends differ in sign (a zero between them)."""
+    return jnp.sign(ga) != jnp.sign(gb)
+
+
 #: Phases of `_locate`'s loop: the bracket's two ends, regula falsi, the multipliers at the end.
 _END_A, _END_B, _FALSI, _FINAL, _DONE = range(5)
 
@@ -319,11 +324,11 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         # Ends of one sign bracket no zero (one side of a peak, mostly): the search would only
         # halve the bracket to `omega_tol` (18 iterations on the light rotor) for a point that
         # is not converged and is discarded.
-        bracketed = jnp.sign(ga) != jnp.sign(gb)
-        return (k < opts.max_iterations) & ~_closed(sa, wa, sb, wb, opts) & (ga != 0) & (gb != 0) & bracketed
+        going = (k < opts.max_iterations) & ~_closed(sa, wa, sb, wb, opts)
+        return going & (ga != 0) & (gb != 0) & _opposite(ga, gb)
 
     def after_search(go, ga, gb):  # the phase after the ends or an iterate
-        wanted = opts.multipliers & (jnp.sign(ga) != jnp.sign(gb))  # not for a point without a zero
+        wanted = opts.multipliers & _opposite(ga, gb)  # not for a point without a zero
         last = jnp.where(wanted, _FINAL, _DONE) if opts.stability else _DONE
         return jnp.where(go, _FALSI, jnp.where(needs_mu, _DONE, last))
 
@@ -419,7 +424,7 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         ok=jnp.asarray(True),
     )
     out = jax.lax.while_loop(lambda c: c["phase"] != _DONE, body, init)
-    bracketed = jnp.sign(out["ga"]) != jnp.sign(out["gb"])
+    bracketed = _opposite(out["ga"], out["gb"])
     closed = _closed(out["sa"], out["wa"], out["sb"], out["wb"], opts) | (out["g"] == 0)
     return out["u"], out["mu"], out["g"], out["ok"] & bracketed & closed, out["k"]
 
@@ -469,8 +474,9 @@ def _locate_points(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: Brack
 
     Every array of the arguments but `system` and `hb` has a leading batch axis, `opts`'s
     included (so that each bracket has its own `omega_tol` and `multipliers`). A batch of one
-    call replaces a call per bracket: on the light rotor's branch (35 brackets and peak sides)
-    the dispatch and the host's work per call were a third of locating. A slot whose `ends`
+    call replaces a call per bracket: on the light rotor's branch (35 calls: 31 brackets, two
+    peak sides, two folds located again) the dispatch and the host's work per call were a
+    third of locating. A slot whose `ends`
     are known with test values 0 is padding: its loop stops before the first iteration.
 
     **Returns:** ``(fields, iterations)``: a list of each slot's `point_fields` (the program

@@ -634,29 +634,28 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     sides = [(a, b, "peak", False) for a, b in ((k - 1, k), (k, k + 1)) if 0 <= a and b < n]
     # Two calls at most where the brackets fit one: the first locates them (and the peak's
     # sides where they fit too), the second the coarse folds again and the peak's sides.
-    early = sides if len(brackets) + len(sides) <= LOCATE_BATCH else []
+    early, late = (sides, []) if len(brackets) + len(sides) <= LOCATE_BATCH else ([], sides)
     first = locate([(i - 1, i, kind, i in rough and kind == "fold") for i, kind in brackets] + early)
     candidates = first[len(brackets) :]
     located = [pt for pt in first[: len(brackets)] if pt.kind != "neimark-sacker" or _is_neimark_sacker(pt.multipliers)]
 
-    def refine(points):  # the coarse folds among `points` located again to omega_tol
-        nonlocal candidates
+    def refine(points):  # the coarse folds among `points` located again to omega_tol (and `late`)
         again = [j for j, p in enumerate(points) if p.kind == "fold" and p.index in rough]
-        late = [] if early else sides
         fine = locate([(points[j].index - 1, points[j].index, "fold", False) for j in again] + late)
-        candidates = candidates + fine[len(again) :]
         points = list(points)
         for j, p in zip(again, fine):
             points[j] = p
-        return points
+        return points, fine[len(again) :]
 
     folds = [p for p in located if p.kind == "fold"]
     coarse = [p for p in folds if p.index in rough]
     decided = all(bool(p.converged) for p in coarse) and _merge_is_decided(folds, domega_ds, fold_merge, coarse_tol)
     if coarse and decided:
-        located = refine(_merge_folds(located, domega_ds, fold_merge))
+        located, peaks = refine(_merge_folds(located, domega_ds, fold_merge))
     else:
-        located = _merge_folds(refine(located), domega_ds, fold_merge)
+        located, peaks = refine(located)
+        located = _merge_folds(located, domega_ds, fold_merge)
+    candidates += peaks
     label = np.zeros(opts.max_points, int)
     for pt in located:
         label[pt.index] = BIFURCATION_LABELS.index(pt.kind)
