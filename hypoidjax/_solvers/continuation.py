@@ -406,11 +406,35 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
         return jax.lax.switch(branch_index, (accept, overshoot, reject), None) | dict(bufs=bufs)
 
     st = jax.lax.while_loop(lambda st: ~st["done"], body, state)
-    bufs = st["bufs"] | dict(mu=_branch_multipliers(system, hb, st["bufs"]["u"], st["i"], shape, n_mu, opts))
-    return _statistics(system, hb, st["i"], bufs, st["result"], shape, opts), system
+    u = st["bufs"]["u"]
+    coeffs = _valid_rows(lambda r: hb.full_coeffs(system, r[:-1].reshape(shape), r[-1]), u, st["i"])
+    bufs = st["bufs"] | dict(coeffs=coeffs, mu=_branch_multipliers(system, hb, coeffs, u[:, -1], st["i"], n_mu, opts))
+    return _statistics(hb, st["i"], bufs, st["result"], opts), system
 
 
-def _branch_multipliers(system, hb, u, n, shape, n_mu, opts: _Options):
+#: Rows per vmapped chunk of `_valid_rows`.
+_ROW_CHUNK = 64
+
+
+def _valid_rows(fn, rows, n):
+    """``vmap(fn)`` over the first `n` of `rows` ``(P, ...)``, zero past them: ``ceil(n / 64)``
+    chunks of `_ROW_CHUNK` rows, so a branch of 534 points in a 2000-point buffer pays for 576
+    rows, not 2000 (the rotor's coefficients: 37 ms over the whole buffer)."""
+    p = rows.shape[0]
+    size = min(_ROW_CHUNK, p)
+    shape = jax.eval_shape(fn, rows[0])
+    out = jax.tree.map(lambda s: jnp.zeros((p, *s.shape), s.dtype), shape)
+
+    def chunk(c, out):
+        idx = c * size + jnp.arange(size)
+        vals = jax.vmap(fn)(rows[jnp.minimum(idx, p - 1)])
+        keep = jnp.where(idx < n, idx, p)  # past the branch (or the buffer): dropped
+        return jax.tree.map(lambda o, v: o.at[keep].set(v, mode="drop"), out, vals)
+
+    return jax.lax.fori_loop(0, (n + size - 1) // size, chunk, out)
+
+
+def _branch_multipliers(system, hb, coeffs, omega, n, n_mu, opts: _Options):
     """Floquet multipliers ``(P, m)`` of the first `n` accepted points (NaN without stability).
 
     Computed after the continuation loop by `branch_multipliers`, in loops of their own: the
@@ -421,16 +445,14 @@ def _branch_multipliers(system, hb, u, n, shape, n_mu, opts: _Options):
     """
     if not opts.stability:
         return jnp.full((opts.max_points, n_mu), jnp.nan + 0j)
-    coeffs_at = lambda k: hb.full_coeffs(system, u[k, :-1].reshape(shape), u[k, -1])
-    return branch_multipliers(system, hb, coeffs_at, u[:, -1], n, opts.floquet_steps)
+    return branch_multipliers(system, hb, lambda k: coeffs[k], omega, n, opts.floquet_steps)
 
 
-def _statistics(system, hb, n, bufs, result, shape, opts: _Options) -> Branch:
+def _statistics(hb, n, bufs, result, opts: _Options) -> Branch:
     p = opts.max_points
     valid = jnp.arange(p) < n
-    u = bufs["u"]
-    coeffs = jax.vmap(lambda x, w: hb.full_coeffs(system, x.reshape(shape), w))(u[:, :-1], u[:, -1])
-    stats = jax.vmap(lambda c: signal_statistics(hb, c, opts.dof))(coeffs)
+    u, coeffs = bufs["u"], bufs["coeffs"]
+    stats = _valid_rows(lambda c: jnp.stack(signal_statistics(hb, c, opts.dof)), coeffs, n).T
     mu = bufs["mu"]
     stable = jnp.where(opts.stability, jnp.abs(mu[:, 0]) <= 1 + opts.stable_tol, False) & valid
     return Branch(
