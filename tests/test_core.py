@@ -387,21 +387,16 @@ class _JumpingTwice(_Jumping):
         return jnp.stack([q[0] - self.c, q[0] - self.c])
 
 
-@pytest.mark.parametrize("declared_twice", [False, True])
-@pytest.mark.parametrize("piecewise_constant", [True, False])
-def test_two_jumps_inside_one_grid_step_get_their_saltations(piecewise_constant, declared_twice):
-    """Both crossings of one grid step, each with its saltation, on the exact path and on the
-    stepped Magnus path (the Jacobian is constant between the switches, so the Magnus steps are
-    exact): ``exp(A₀(T - t₂)) S₂ exp(A₁(t₂ - t₁)) S₁ exp(A₀ t₁)`` with
-    ``S = I ∓ d e₂e₁ᵀ`` (``Δf = ∓ d v e₂`` over ``∇g·f = v``). A switch declared
-    twice (both vanish at the same instants) is one surface: one saltation per crossing."""
+def _two_jumps(piecewise_constant, declared_twice, n=16, w=1.0, d=0.5):
+    """`_Jumping` (or `_JumpingTwice`) with a solution ``cos(w (t - t*))`` that enters and
+    leaves ``q > c`` inside grid step 0, and its exact monodromy
+    ``exp(A₀(T - t₂)) S₂ exp(A₁(t₂ - t₁)) S₁ exp(A₀ t₁)`` with ``S = I ∓ d e₂e₁ᵀ``
+    (``Δf = ∓ d v e₂`` over ``∇g·f = v``). Returns ``(system, coeffs, exact, exp(A₀ T))``."""
     import scipy.linalg
 
-    n, w, d = 16, 1.0, 0.5
     h = 2 * np.pi / w / n
     t_star = 0.5 * h
     sys = (_JumpingTwice if declared_twice else _Jumping)(float(np.cos(0.3 * h * w)), d, piecewise_constant)
-    hb = hj.HarmonicBalance(1)
     coeffs = jnp.asarray([[0.0], [np.cos(w * t_star)], [np.sin(w * t_star)]])
     t1, t2, period = t_star - 0.3 * h, t_star + 0.3 * h, 2 * np.pi / w
     a0 = np.array([[0.0, 1.0], [-1.0, -0.1]])
@@ -410,8 +405,35 @@ def test_two_jumps_inside_one_grid_step_get_their_saltations(piecewise_constant,
     exact = (
         scipy.linalg.expm(a0 * (period - t2)) @ leave @ scipy.linalg.expm(a1 * (t2 - t1)) @ enter
     ) @ scipy.linalg.expm(a0 * t1)
-    mono = np.asarray(hj.monodromy(sys, hb, coeffs, w, n))
+    return sys, coeffs, exact, scipy.linalg.expm(a0 * period)
+
+
+@pytest.mark.parametrize("declared_twice", [False, True])
+@pytest.mark.parametrize("piecewise_constant", [True, False])
+def test_two_jumps_inside_one_grid_step_get_their_saltations(piecewise_constant, declared_twice):
+    """Both crossings of one grid step, each with its saltation (`_two_jumps`), on the exact
+    path and on the stepped Magnus path (the Jacobian is constant between the switches, so the
+    Magnus steps are exact). A switch declared twice (both vanish at the same instants) is
+    one surface: one saltation per crossing."""
+    sys, coeffs, exact, _ = _two_jumps(piecewise_constant, declared_twice)
+    mono = np.asarray(hj.monodromy(sys, hj.HarmonicBalance(1), coeffs, 1.0, 16))
     np.testing.assert_allclose(mono, exact, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("declared_twice", [False, True])
+def test_branch_multipliers_of_a_jumping_period_are_those_of_its_monodromy(declared_twice):
+    """`branch_multipliers` propagates a period with crossings from its first crossing round to
+    it again (one exponential fewer: a matrix similar to the monodromy): with the two jumps of
+    `_two_jumps`, each saltation must still follow its own crossing for the eigenvalues of the
+    exact product to come out. A period without a crossing (a second row, ``cos`` kept below
+    the switch) is ``exp(A₀ T)``."""
+    from hypoidjax._solvers.floquet import branch_multipliers
+
+    sys, crossing, exact, free = _two_jumps(True, declared_twice)
+    coeffs = jnp.stack([crossing, jnp.asarray([[0.0], [0.5], [0.0]])])
+    mu = np.asarray(branch_multipliers(sys, hj.HarmonicBalance(1), lambda k: coeffs[k], jnp.ones(2), 2, 16))
+    for got, ref in zip(mu, (exact, free)):
+        np.testing.assert_allclose(np.sort_complex(got), np.sort_complex(np.linalg.eigvals(ref)), rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("piecewise_constant", [True, False])

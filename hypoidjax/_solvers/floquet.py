@@ -596,6 +596,41 @@ def _all_switch_crossings(vm, hb, coeffs, omega, n_steps: int):
     return tc[order], k[order], valid[order], ga[order], n_cross > n_steps
 
 
+def _interval_propagator(vm, hb, coeffs, omega, minv, ta, tb):
+    """``exp(A τ)`` over ``[ta, tb]`` of a piecewise-constant Jacobian, ``A`` at the midpoint."""
+    tm = 0.5 * (ta + tb)
+    q, v = _state(hb, coeffs, omega, tm[None])
+    a = _jacobian_matrix(vm, tm, q[0], v[0], omega, minv)
+    return expm_batch(((tb - ta) * a)[None])[0]
+
+
+def _shifted_monodromy(vm, hb, coeffs, omega, crossings):
+    """A matrix similar to `_piecewise_constant_monodromy`'s, for its eigenvalues: the period
+    map from just after the first crossing ``t₁`` to ``t₁ + T``, ``Φ(t₁ + T, t₁) = Φ(t₁, 0) M
+    Φ(t₁, 0)⁻¹``. The Jacobian is the same on both sides of ``t = T`` (no crossing there), so
+    the last and first intervals are one exponential: m exponentials for m crossings instead
+    of m + 1 (2 instead of 3 on the rotor's impacting points). `crossings`: as
+    `_all_switch_crossings`'s; a period without one is ``exp(A T)``."""
+    period = hb.period(omega)
+    minv = jnp.linalg.inv(vm.mass_matrix())
+    tc, k, valid, g0, overflow = crossings
+    m = jnp.sum(valid)
+    last = tc.shape[0] - 1
+    a, b = _saltations(vm, hb, coeffs, omega, (tc, k, valid, g0), jnp.arange(tc.shape[0]), tc.shape[0])
+    cut = m > 0
+
+    def interval(j, p):
+        wrap = j == m - 1  # [t_m, t₁ + T]: across t = T, where nothing switches
+        ta = jnp.where(cut, tc[jnp.minimum(j, last)], 0.0)
+        tb = jnp.where(cut, jnp.where(wrap, tc[0] + period, tc[jnp.minimum(j + 1, last)]), period)
+        p = _interval_propagator(vm, hb, coeffs, omega, minv, ta, tb) @ p
+        jj = jnp.where(wrap, 0, jnp.minimum(j + 1, last))  # the crossing at the interval's end
+        return p + jnp.where(cut, 1.0, 0.0) * jnp.outer(a[jj], b[jj] @ p)
+
+    mono = jax.lax.fori_loop(0, jnp.maximum(m, 1), interval, jnp.eye(2 * vm.ndof))
+    return jnp.where(overflow, jnp.nan, mono)
+
+
 def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps, crossings=None):
     """`monodromy` for a system whose Jacobian is constant between switch crossings: exact.
 
@@ -612,12 +647,7 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps, crossings=None
     period = hb.period(omega)
     n = vm.ndof
     minv = jnp.linalg.inv(vm.mass_matrix())  # once, not in every interval of the loop below
-
-    def propagator(ta, tb):
-        tm = 0.5 * (ta + tb)
-        q, v = _state(hb, coeffs, omega, tm[None])
-        a = _jacobian_matrix(vm, tm, q[0], v[0], omega, minv)
-        return expm_batch(((tb - ta) * a)[None])[0]
+    propagator = lambda ta, tb: _interval_propagator(vm, hb, coeffs, omega, minv, ta, tb)
 
     if n_switches(vm) == 0:
         return propagator(jnp.zeros(()), period)
@@ -740,8 +770,8 @@ def branch_multipliers(system: AbstractSystem, hb: HarmonicBalance, coeffs_at, o
         c, w = coeffs_at(k), omega[k]
         if crossings is None:
             mono = monodromy(system, hb, c, w, n_steps)
-        else:
-            mono = _piecewise_constant_monodromy(vm, hb, c, w, n_steps, crossings)
+        else:  # only the eigenvalues are wanted: a similar matrix, one exponential fewer
+            mono = _shifted_monodromy(vm, hb, c, w, crossings)
         return mu.at[k].set(system_multipliers(system, mono))
 
     if not vm.jacobian_piecewise_constant() or n_switches(vm) == 0:
