@@ -13,9 +13,12 @@
   the printed value) and the ratio compares the cost of the same number of points: with
   Floquet and locating, with Floquet alone, and the harmonic balance alone; the best of
   `--interleaved` runs of each, full and condensed in alternation.
+- **whole branch**: the condensed branch with the harmonic balance alone, with Floquet, and
+  with locating too, the best of `--interleaved` runs of each in alternation.
 - **(c) NI**: `steady_state` (Dopri8, rtol = atol = 1e-10, `--ni-transient` transient +
-  10 recorded mesh periods) at `--ni-points` frequencies of the branch, warm, scaled to the
-  branch's number of points.
+  10 recorded mesh periods) at `--ni-points` frequencies of the branch, warm (the best of two
+  at each, in alternation with runs of the branch), their mean scaled to the branch's number
+  of points, against the best warm time of the condensed branch.
 
 - **(d) Floquet paths**: the exact piecewise-constant monodromy (this rotor's mesh has
   constant coefficients) against the structured collocation, per point and in accuracy
@@ -136,25 +139,41 @@ def main():
         f"{full_fl / cond_fl:.1f}x; harmonic balance alone: full {full_hbm:.3f} s vs condensed "
         f"{cond_hbm:.3f} s -> {full_hbm / cond_hbm:.1f}x"
     )
-    cond_plain = best(lambda: branch(cond, **plain)().omega, args.repeats)
-    cond_nolocate = best(lambda: branch(cond, locate=False)().omega, args.repeats)
-    print(
-        f"    whole branch warm: {cond_plain:.3f} s harmonic balance alone, {cond_nolocate:.3f} s with "
-        f"Floquet, {warm:.3f} s with locating too"
+    cond_plain, cond_nolocate, cond_all = best_interleaved(
+        [
+            lambda: branch(cond, **plain)().omega,
+            lambda: branch(cond, locate=False)().omega,
+            lambda: branch(cond)().omega,
+        ],
+        args.interleaved,
     )
+    print(
+        f"    whole branch warm, best of {args.interleaved} interleaved: {cond_plain:.3f} s harmonic balance "
+        f"alone, {cond_nolocate:.3f} s with Floquet, {cond_all:.3f} s with locating too"
+    )
+    warm = min(warm, cond_all)
 
     d = b.to_numpy()
     pick = np.linspace(0, n - 1, args.ni_points + 2).astype(int)[1:-1]
     opts = hj.IntegrationOptions(n_transient=args.ni_transient, n_record=10)
     ni = lambda w: hj.steady_state(rotor, jnp.asarray(w), options=opts).y
     _, ni_cold = timed(lambda: ni(d["omega"][pick[0]]))
-    per = [timed(lambda: ni(d["omega"][i]))[1] for i in pick]
+    # Each frequency's NI twice, in alternation with the branch (the same machine state for
+    # both sides of the ratio): the best of the two per frequency, the mean over frequencies.
+    per, again = [], []
+    for i in pick:
+        tries = []
+        for _ in range(2):
+            tries.append(timed(lambda: ni(d["omega"][i]))[1])
+            again.append(timed(lambda: branch(cond)().omega)[1])
+        per.append(min(tries))
+    warm = min(warm, *again)
     ni_sweep = float(np.mean(per)) * n
     print(
         f"(c) NI at {[round(float(rotor.omega_to_hz(d['omega'][i])), 1) for i in pick]} Hz: "
         f"{np.mean(per):.2f} s/point warm (first {ni_cold:.1f} s) -> {n} points {ni_sweep:.0f} s"
     )
-    print(f"    NI sweep / condensed branch (warm): {ni_sweep / warm:.0f}x")
+    print(f"    NI sweep / condensed branch (warm, the best of its runs: {warm:.3f} s): {ni_sweep / warm:.0f}x")
     floquet_paths(rotor, cond, b, args.dense_points)
     branch_floquet(rotor, cond, b, args.floquet_rounds)
     print("targets: condensed <= 3x pair; >= 10x faster than full; >= 1000x faster than NI")
