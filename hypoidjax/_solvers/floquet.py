@@ -757,9 +757,10 @@ def branch_multipliers(system: AbstractSystem, hb: HarmonicBalance, coeffs_at, o
     ``Qᵀ exp(A T) Q`` when the rigid subspace is invariant, as `system_multipliers` assumes.
     ``A`` of the first such point is the reference; another point uses it where its own
     ``A`` (at mid-period) agrees with it entry by entry to 1e-13 relative (bit for bit on
-    the rotor); the others (crossings, or another contact state) get their monodromy as
-    before. No conditional: one loop finds every point's crossings, a second propagates only
-    the points that need it, with those crossings.
+    the rotor); the others (crossings, or another contact state) are propagated over their
+    period from their first crossing (`_shifted_monodromy`: a matrix similar to the
+    monodromy, one exponential fewer). No conditional: one loop finds every point's
+    crossings, a second propagates only the points that need it, with those crossings.
     """
     n_mu = n_multipliers(system)
     p = omega.shape[0]
