@@ -253,3 +253,19 @@ def test_eval_shape_memo_keys_on_the_layout_not_the_values(monkeypatch):
     for static in (3, 3, {3}, {3}):  # a set cannot be hashed: no key
         _cache.eval_shape_memo(with_static, hj.FourierSeries(jnp.ones(3)), static)
     assert len(calls) == 5
+
+
+@pytest.mark.parametrize("n", [0, 1, 64, 65, 130])
+def test_valid_rows_maps_the_branch_rows_only(n):
+    """`_valid_rows` (the branch's coefficients and statistics, in chunks of 64 rows) equals
+    the vmap on the first `n` rows and is zero past them, for counts on and off the chunk
+    boundaries and a buffer (130) that is not a multiple of the chunk."""
+    from hypoidjax._solvers.continuation import _valid_rows
+
+    rows = jnp.asarray(np.random.default_rng(0).normal(size=(130, 3)))
+    fn = lambda r: (jnp.sin(r) * r[0], jnp.sum(r))
+    got = jax.jit(lambda r, k: _valid_rows(fn, r, k))(rows, n)
+    want = jax.vmap(fn)(rows)
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(np.asarray(g[:n]), np.asarray(w[:n]))
+        assert not np.any(np.asarray(g[n:]))
