@@ -72,7 +72,7 @@ def main():
     ap.add_argument("--ni-points", type=int, default=3)
     ap.add_argument("--ni-transient", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--interleaved", type=int, default=7, help="alternating repeats of (b)'s full and condensed runs")
+    ap.add_argument("--interleaved", type=int, default=7, help="alternating repeats of (b) and the whole branch")
     ap.add_argument("--dense-points", type=int, default=40)
     ap.add_argument("--floquet-rounds", type=int, default=10)
     args = ap.parse_args()

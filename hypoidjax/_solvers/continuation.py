@@ -50,7 +50,7 @@ from .bifurcation import (
     tangent,
     unknown_ends,
 )
-from .floquet import branch_multipliers, default_floquet_steps
+from .floquet import _in_chunks, branch_multipliers, default_floquet_steps
 from .hbm import HarmonicBalance, check_excitation_periodic, signal_statistics, solve_hbm
 
 
@@ -417,21 +417,18 @@ _ROW_CHUNK = 64
 
 
 def _valid_rows(fn, rows, n):
-    """``vmap(fn)`` over the first `n` of `rows` ``(P, ...)``, zero past them: ``ceil(n / 64)``
-    chunks of `_ROW_CHUNK` rows, so a branch of 534 points in a 2000-point buffer pays for 576
-    rows, not 2000 (the rotor's coefficients: 37 ms over the whole buffer)."""
+    """``vmap(fn)`` over the first `n` of `rows` ``(P, ...)``, zero past them, `_ROW_CHUNK`
+    rows at a time (`_in_chunks`), so a branch of 534 points in a 2000-point buffer pays for
+    576 rows, not 2000 (the rotor's coefficients: 37 ms over the whole buffer)."""
     p = rows.shape[0]
-    size = min(_ROW_CHUNK, p)
-    shape = jax.eval_shape(fn, rows[0])
-    out = jax.tree.map(lambda s: jnp.zeros((p, *s.shape), s.dtype), shape)
+    out = jax.tree.map(lambda s: jnp.zeros((p, *s.shape), s.dtype), jax.eval_shape(fn, rows[0]))
 
-    def chunk(c, out):
-        idx = c * size + jnp.arange(size)
+    def update(out, idx):
         vals = jax.vmap(fn)(rows[jnp.minimum(idx, p - 1)])
         keep = jnp.where(idx < n, idx, p)  # past the branch (or the buffer): dropped
         return jax.tree.map(lambda o, v: o.at[keep].set(v, mode="drop"), out, vals)
 
-    return jax.lax.fori_loop(0, (n + size - 1) // size, chunk, out)
+    return _in_chunks(n, p, update, out, _ROW_CHUNK)
 
 
 def _branch_multipliers(system, hb, coeffs, omega, n, n_mu, opts: _Options):

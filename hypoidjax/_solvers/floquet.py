@@ -596,42 +596,7 @@ def _all_switch_crossings(vm, hb, coeffs, omega, n_steps: int):
     return tc[order], k[order], valid[order], ga[order], n_cross > n_steps
 
 
-def _interval_propagator(vm, hb, coeffs, omega, minv, ta, tb):
-    """``exp(A τ)`` over ``[ta, tb]`` of a piecewise-constant Jacobian, ``A`` at the midpoint."""
-    tm = 0.5 * (ta + tb)
-    q, v = _state(hb, coeffs, omega, tm[None])
-    a = _jacobian_matrix(vm, tm, q[0], v[0], omega, minv)
-    return expm_batch(((tb - ta) * a)[None])[0]
-
-
-def _shifted_monodromy(vm, hb, coeffs, omega, crossings):
-    """A matrix similar to `_piecewise_constant_monodromy`'s, for its eigenvalues: the period
-    map from just after the first crossing ``t₁`` to ``t₁ + T``, ``Φ(t₁ + T, t₁) = Φ(t₁, 0) M
-    Φ(t₁, 0)⁻¹``. The Jacobian is the same on both sides of ``t = T`` (no crossing there), so
-    the last and first intervals are one exponential: m exponentials for m crossings instead
-    of m + 1 (2 instead of 3 on the rotor's impacting points). `crossings`: as
-    `_all_switch_crossings`'s; a period without one is ``exp(A T)``."""
-    period = hb.period(omega)
-    minv = jnp.linalg.inv(vm.mass_matrix())
-    tc, k, valid, g0, overflow = crossings
-    m = jnp.sum(valid)
-    last = tc.shape[0] - 1
-    a, b = _saltations(vm, hb, coeffs, omega, (tc, k, valid, g0), jnp.arange(tc.shape[0]), tc.shape[0])
-    cut = m > 0
-
-    def interval(j, p):
-        wrap = j == m - 1  # [t_m, t₁ + T]: across t = T, where nothing switches
-        ta = jnp.where(cut, tc[jnp.minimum(j, last)], 0.0)
-        tb = jnp.where(cut, jnp.where(wrap, tc[0] + period, tc[jnp.minimum(j + 1, last)]), period)
-        p = _interval_propagator(vm, hb, coeffs, omega, minv, ta, tb) @ p
-        jj = jnp.where(wrap, 0, jnp.minimum(j + 1, last))  # the crossing at the interval's end
-        return p + jnp.where(cut, 1.0, 0.0) * jnp.outer(a[jj], b[jj] @ p)
-
-    mono = jax.lax.fori_loop(0, jnp.maximum(m, 1), interval, jnp.eye(2 * vm.ndof))
-    return jnp.where(overflow, jnp.nan, mono)
-
-
-def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps, crossings=None):
+def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps, crossings=None, shifted: bool = False):
     """`monodromy` for a system whose Jacobian is constant between switch crossings: exact.
 
     Every crossing of every switch function is found on the grid of `n_steps` steps
@@ -643,11 +608,22 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps, crossings=None
     crossing is found (also two in one grid step, by the search's extremum node) and there are
     at most `n_steps` of them (NaN beyond). `crossings`: the result of
     `_all_switch_crossings` where the caller has it.
+
+    `shifted`: for the eigenvalues only, the period map from just after the first crossing
+    ``t₁`` to ``t₁ + T``, ``Φ(t₁ + T, t₁) = Φ(t₁, 0) M Φ(t₁, 0)⁻¹`` (similar to ``M``). The
+    Jacobian is the same on both sides of ``t = T`` (nothing switches there), so the intervals
+    before the first and after the last crossing are one exponential: m for m crossings
+    instead of m + 1 (2 instead of 3 on the rotor's impacting points).
     """
     period = hb.period(omega)
     n = vm.ndof
     minv = jnp.linalg.inv(vm.mass_matrix())  # once, not in every interval of the loop below
-    propagator = lambda ta, tb: _interval_propagator(vm, hb, coeffs, omega, minv, ta, tb)
+
+    def propagator(ta, tb):
+        tm = 0.5 * (ta + tb)
+        q, v = _state(hb, coeffs, omega, tm[None])
+        a = _jacobian_matrix(vm, tm, q[0], v[0], omega, minv)
+        return expm_batch(((tb - ta) * a)[None])[0]
 
     if n_switches(vm) == 0:
         return propagator(jnp.zeros(()), period)
@@ -658,14 +634,25 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps, crossings=None
     last = tc.shape[0] - 1
     a, b = _saltations(vm, hb, coeffs, omega, (tc, k, valid, g0), jnp.arange(tc.shape[0]), tc.shape[0])
 
-    def interval(j, p):
-        ta = jnp.where(j == 0, 0.0, tc[jnp.maximum(j - 1, 0)])
-        tb = jnp.where(j == m, period, tc[jnp.minimum(j, last)])
-        p = propagator(ta, tb) @ p
-        jj = jnp.minimum(j, last)
-        return p + jnp.where(j < m, 1.0, 0.0) * jnp.outer(a[jj], b[jj] @ p)
+    def bounds(j):
+        """Interval j's ends, the crossing at its end, and whether that crossing is one."""
+        if not shifted:  # [0, t₁], [t₁, t₂], ..., [t_m, T]
+            ta = jnp.where(j == 0, 0.0, tc[jnp.maximum(j - 1, 0)])
+            tb = jnp.where(j == m, period, tc[jnp.minimum(j, last)])
+            return ta, tb, jnp.minimum(j, last), j < m
+        # [t₁, t₂], ..., [t_m, t₁ + T] (across t = T); [0, T] without a crossing
+        cut, wrap = m > 0, j == m - 1
+        ta = jnp.where(cut, tc[jnp.minimum(j, last)], 0.0)
+        tb = jnp.where(cut, jnp.where(wrap, tc[0] + period, tc[jnp.minimum(j + 1, last)]), period)
+        return ta, tb, jnp.where(wrap, 0, jnp.minimum(j + 1, last)), cut
 
-    mono = jax.lax.fori_loop(0, m + 1, interval, jnp.eye(2 * n))
+    def interval(j, p):
+        ta, tb, jj, salted = bounds(j)
+        p = propagator(ta, tb) @ p
+        return p + jnp.where(salted, 1.0, 0.0) * jnp.outer(a[jj], b[jj] @ p)
+
+    count = jnp.maximum(m, 1) if shifted else m + 1
+    mono = jax.lax.fori_loop(0, count, interval, jnp.eye(2 * n))
     # More crossings than grid steps: the period is not resolved; say so with NaN.
     return jnp.where(overflow, jnp.nan, mono)
 
@@ -758,9 +745,10 @@ def branch_multipliers(system: AbstractSystem, hb: HarmonicBalance, coeffs_at, o
     ``A`` of the first such point is the reference; another point uses it where its own
     ``A`` (at mid-period) agrees with it entry by entry to 1e-13 relative (bit for bit on
     the rotor); the others (crossings, or another contact state) are propagated over their
-    period from their first crossing (`_shifted_monodromy`: a matrix similar to the
-    monodromy, one exponential fewer). No conditional: one loop finds every point's
-    crossings, a second propagates only the points that need it, with those crossings.
+    period from their first crossing (`_piecewise_constant_monodromy` with `shifted`: a
+    matrix similar to the monodromy, one exponential fewer). No conditional: one loop finds
+    every point's crossings, a second propagates only the points that need it, with those
+    crossings.
     """
     n_mu = n_multipliers(system)
     p = omega.shape[0]
@@ -772,7 +760,7 @@ def branch_multipliers(system: AbstractSystem, hb: HarmonicBalance, coeffs_at, o
         if crossings is None:
             mono = monodromy(system, hb, c, w, n_steps)
         else:  # only the eigenvalues are wanted: a similar matrix, one exponential fewer
-            mono = _shifted_monodromy(vm, hb, c, w, crossings)
+            mono = _piecewise_constant_monodromy(vm, hb, c, w, n_steps, crossings, shifted=True)
         return mu.at[k].set(system_multipliers(system, mono))
 
     if not vm.jacobian_piecewise_constant() or n_switches(vm) == 0:
