@@ -728,6 +728,10 @@ def _rigid_complement(system: AbstractSystem):
     return _complement(u)
 
 
+#: Points per vmapped pass of `branch_multipliers`' two loops (8, 16, 32: the same time; 64 slower).
+_BRANCH_CHUNK = 16
+
+
 def branch_multipliers(system: AbstractSystem, hb: HarmonicBalance, coeffs_at, omega, n, n_steps: int):
     """`system_multipliers` of `monodromy` at the first `n` points of a branch; NaN past them.
 
@@ -748,51 +752,60 @@ def branch_multipliers(system: AbstractSystem, hb: HarmonicBalance, coeffs_at, o
     period from their first crossing (`_piecewise_constant_monodromy` with `shifted`: a
     matrix similar to the monodromy, one exponential fewer). No conditional: one loop finds
     every point's crossings, a second propagates only the points that need it, with those
-    crossings.
+    crossings; both take `_BRANCH_CHUNK` points a pass, vmapped (light rotor, 534 points:
+    64 → 48 ms warm, against 1.2 s more compile).
     """
     n_mu = n_multipliers(system)
     p = omega.shape[0]
     mu = jnp.full((p, n_mu), jnp.nan + 0j)
     vm = system.variational_model()
 
-    def full(k, mu, crossings=None):
-        c, w = coeffs_at(k), omega[k]
-        if crossings is None:
-            mono = monodromy(system, hb, c, w, n_steps)
-        else:  # only the eigenvalues are wanted: a similar matrix, one exponential fewer
-            mono = _piecewise_constant_monodromy(vm, hb, c, w, n_steps, crossings, shifted=True)
-        return mu.at[k].set(system_multipliers(system, mono))
+    def full(k, mu):
+        return mu.at[k].set(system_multipliers(system, monodromy(system, hb, coeffs_at(k), omega[k], n_steps)))
 
     if not vm.jacobian_piecewise_constant() or n_switches(vm) == 0:
         return jax.lax.fori_loop(0, n, full, mu)
 
     minv = jnp.linalg.inv(vm.mass_matrix())
-    shapes = jax.eval_shape(lambda: _all_switch_crossings(vm, hb, coeffs_at(0), omega[0], n_steps))
-    store = jax.tree.map(lambda s: jnp.zeros((p, *s.shape), s.dtype), shapes)
     m2 = 2 * vm.ndof
 
-    def scan(k, st):
+    def point(k):  # crossings, and the state matrix at mid-period
         c, w = coeffs_at(k), omega[k]
-        crossings = _all_switch_crossings(vm, hb, c, w, n_steps)
         tm = 0.5 * hb.period(w)
         q, v = _state(hb, c, w, tm[None])
-        a = _jacobian_matrix(vm, tm, q[0], v[0], w, minv)
-        free = ~jnp.any(crossings[2])
-        ref = jnp.where(free & ~st["has"], a, st["ref"])
-        same = free & jnp.all(jnp.abs(a - ref) <= 1e-13 * jnp.abs(ref))
-        store = jax.tree.map(lambda b, x: b.at[k].set(x), st["store"], crossings)
-        return dict(store=store, ref=ref, has=st["has"] | free, same=st["same"].at[k].set(same))
+        return _all_switch_crossings(vm, hb, c, w, n_steps), _jacobian_matrix(vm, tm, q[0], v[0], w, minv)
+
+    shapes = jax.eval_shape(lambda: point(0)[0])
+    store = jax.tree.map(lambda s: jnp.zeros((p, *s.shape), s.dtype), shapes)
+
+    def scan(st, idx):  # _BRANCH_CHUNK points at a time, vmapped; the reference is the first free one
+        crossings, a = jax.vmap(point)(jnp.minimum(idx, p - 1))
+        free = ~jnp.any(crossings[2], axis=1) & (idx < n)
+        ref = jnp.where(jnp.any(free) & ~st["has"], a[jnp.argmax(free)], st["ref"])
+        same = free & jnp.all(jnp.abs(a - ref) <= 1e-13 * jnp.abs(ref), axis=(1, 2))
+        keep = jnp.where(idx < n, idx, p)  # past the branch (or the buffer): dropped
+        store = jax.tree.map(lambda b, x: b.at[keep].set(x, mode="drop"), st["store"], crossings)
+        same = st["same"].at[keep].set(same, mode="drop")
+        return dict(store=store, ref=ref, has=st["has"] | jnp.any(free), same=same)
 
     init = dict(store=store, ref=jnp.zeros((m2, m2)), has=jnp.zeros((), bool), same=jnp.zeros(p, bool))
-    st = jax.lax.fori_loop(0, n, scan, init)
+    st = _in_chunks(n, p, scan, init, _BRANCH_CHUNK)
     slow = (jnp.arange(p) < n) & ~st["same"]
     (rows,) = jnp.nonzero(slow, size=p, fill_value=0)
 
-    def propagate(j, mu):
-        k = rows[j]
-        return full(k, mu, jax.tree.map(lambda b: b[k], st["store"]))
+    n_slow = jnp.sum(slow)
 
-    mu = jax.lax.fori_loop(0, jnp.sum(slow), propagate, mu)
+    def propagate(mu, idx):  # _BRANCH_CHUNK points at a time, vmapped
+        ks = rows[jnp.minimum(idx, p - 1)]
+
+        def one(k):  # only the eigenvalues are wanted: a similar matrix, one exponential fewer
+            crossings = jax.tree.map(lambda b: b[k], st["store"])
+            mono = _piecewise_constant_monodromy(vm, hb, coeffs_at(k), omega[k], n_steps, crossings, shifted=True)
+            return system_multipliers(system, mono)
+
+        return mu.at[jnp.where(idx < n_slow, ks, p)].set(jax.vmap(one)(ks), mode="drop")
+
+    mu = _in_chunks(n_slow, p, propagate, mu, _BRANCH_CHUNK)
     q = _rigid_complement(system)
     lam = jnp.linalg.eigvals(st["ref"] if q is None else q.T @ st["ref"] @ q)
     fast = jnp.exp(lam[None, :] * hb.period(omega)[:, None])
