@@ -28,44 +28,14 @@ def basis(phase, n_harmonics: int):
     """``[1, cos φ, sin φ, cos 2φ, sin 2φ, ...]`` at each phase φ (radians), shape ``(..., 2R+1)``.
 
     A NumPy `phase` gives a NumPy result (constant matrices built at trace time); anything else
-    is computed with `jax.numpy`: for 64 values or more (phases times harmonics) from ``cos φ``
-    and ``sin φ`` alone (`_harmonics`).
+    is computed with `jax.numpy`.
     """
-    if isinstance(phase, (np.ndarray, float, int)):
-        phase = np.asarray(phase, dtype=float)
-        arg = phase[..., None] * np.arange(1, n_harmonics + 1, dtype=float)
-        c, s = np.cos(arg), np.sin(arg)
-    else:
-        phase = jnp.asarray(phase, dtype=float)
-        if phase.size * n_harmonics < 64:  # a few values: the direct evaluation is cheaper
-            arg = phase[..., None] * jnp.arange(1, n_harmonics + 1, dtype=float)
-            c, s = jnp.moveaxis(jnp.cos(arg), -1, 0), jnp.moveaxis(jnp.sin(arg), -1, 0)
-        else:
-            c, s = _harmonics(phase, n_harmonics)
-        return jnp.stack([jnp.ones_like(phase)] + [x for pair in zip(c, s) for x in pair], axis=-1)
-    cs = np.stack([c, s], axis=-1).reshape(*phase.shape, 2 * n_harmonics)
-    return np.concatenate([np.ones((*phase.shape, 1)), cs], axis=-1)
-
-
-def _harmonics(phase, n_harmonics: int):
-    """``(cos aφ, sin aφ)`` for ``a = 1..R``: two lists of arrays shaped like `phase`, by angle
-    addition from harmonic 1 (harmonics ``m+1..2m`` from ``1..m`` and ``m``: ``ceil(log2 R)``
-    levels of products, error a few ulps of ``aφ`` as in the direct evaluation) with two
-    transcendentals per phase instead of ``2R``. XLA's float64 sine and cosine cost about 11 ns
-    each on this CPU: the harmonic solution's values at traced instants (the switch search and
-    the saltations of the Floquet propagators) were mostly trigonometry."""
-    # Through a product with the identity: XLA's CPU fusion would otherwise recompute the
-    # transcendentals inside every harmonic's fused loop (a dot is not fused; a barrier is
-    # removed before fusion).
-    cs = jnp.stack([jnp.cos(phase), jnp.sin(phase)], axis=-1) @ jnp.eye(2)
-    c, s = [cs[..., 0]], [cs[..., 1]]
-    while len(c) < n_harmonics:
-        m = len(c)
-        cm, sm = c[m - 1], s[m - 1]
-        for a in range(min(m, n_harmonics - m)):
-            c.append(c[a] * cm - s[a] * sm)
-            s.append(s[a] * cm + c[a] * sm)
-    return c[:n_harmonics], s[:n_harmonics]
+    xp = np if isinstance(phase, (np.ndarray, float, int)) else jnp
+    phase = xp.asarray(phase, dtype=float)
+    r = xp.arange(1, n_harmonics + 1, dtype=float)
+    arg = phase[..., None] * r
+    cs = xp.stack([xp.cos(arg), xp.sin(arg)], axis=-1).reshape(*phase.shape, 2 * n_harmonics)
+    return xp.concatenate([xp.ones((*phase.shape, 1)), cs], axis=-1)
 
 
 def derivative_matrix(n_harmonics: int) -> np.ndarray:

@@ -25,23 +25,6 @@ def test_fourier_layout_and_derivative():
     assert np.allclose(fit.coeffs, s.coeffs)
 
 
-@pytest.mark.parametrize("n_harmonics", [1, 2, 3, 7, 16, 33])
-def test_traced_basis_by_angle_addition_equals_the_direct_one(n_harmonics):
-    """The traced basis builds the harmonics from cos φ, sin φ by angle addition (for 64 values
-    or more): equal to the direct NumPy evaluation to a few ulps of the argument a φ, with the
-    derivative of the direct one (a wrong sign or index in the recurrence is O(1) off)."""
-    from hypoidjax._fourier import basis, derivative_matrix
-
-    for n in (1, 3, 40):  # the direct traced path below 64 values, the recurrence above
-        phase = np.random.default_rng(n).uniform(-100.0, 100.0, n)
-        ref = basis(phase, n_harmonics)
-        got = np.asarray(jax.jit(lambda p: basis(p, n_harmonics))(jnp.asarray(phase)))
-        assert got.shape == ref.shape == (n, 2 * n_harmonics + 1)
-        assert np.max(np.abs(got - ref)) <= 64 * np.finfo(float).eps * 100.0 * n_harmonics
-        rates = jax.vmap(jax.jacfwd(lambda p: basis(p, n_harmonics)))(jnp.asarray(phase))
-        assert np.allclose(np.asarray(rates), ref @ derivative_matrix(n_harmonics), rtol=0, atol=1e-10)
-
-
 def test_dft_roundtrip_is_exact_on_r_harmonics():
     hb = hj.HarmonicBalance(5, 32)
     c = np.random.default_rng(0).normal(size=(hb.ncoeff, 2))
