@@ -343,23 +343,27 @@ class _Grazing(hj.AbstractSystem):
         return True
 
 
-def test_a_switch_grazing_inside_one_grid_step_is_found_twice():
+@pytest.mark.parametrize("peak, half", [(0.5, 0.3), (0.3, 0.12)])
+def test_a_switch_grazing_inside_one_grid_step_is_found_twice(peak, half):
     """The extremum node of `_all_switch_crossings`: a contact entered and left between two
     grid nodes (the values at both ends agree in sign) still gives both crossings, to Newton
-    precision, and the monodromy of this linear system is then the exact ``exp(A T)``."""
+    precision, and the monodromy of this linear system is then the exact ``exp(A T)``. The
+    contact lies in ``(peak ± half) h`` of step 0: with (0.3, 0.12) it is over before the
+    step's middle, so only the switch's value at the extremum node shows it."""
     import scipy.linalg
 
     from hypoidjax._solvers.floquet import _all_switch_crossings
 
     n, w = 16, 1.0
     h = 2 * np.pi / w / n
-    t_star = 0.5 * h  # the solution's maximum, in the middle of step 0
-    sys = _Grazing(float(np.cos(0.3 * h * w)))
+    t_star = peak * h  # the solution's maximum, inside step 0
+    sys = _Grazing(float(np.cos(half * h * w)))
     hb = hj.HarmonicBalance(1)
     coeffs = jnp.asarray([[0.0], [np.cos(w * t_star)], [np.sin(w * t_star)]])
     tc, k, valid, _, overflow = _all_switch_crossings(sys, hb, coeffs, w, n)
     assert int(jnp.sum(valid)) == 2 and not bool(overflow)
-    np.testing.assert_allclose(np.asarray(tc[:2]), [t_star - 0.3 * h, t_star + 0.3 * h], rtol=0, atol=1e-12)
+    # Six Newton steps from the chord of a sub-step much wider than the contact: 2e-12 (of T = 2π).
+    np.testing.assert_allclose(np.asarray(tc[:2]), [t_star - half * h, t_star + half * h], rtol=0, atol=1e-11)
     assert np.all(np.asarray(k[:2]) == 0)
     # The field is smooth across this switch (a marker only): saltation is the identity.
     a = np.array([[0.0, 1.0], [-1.0, -0.1]])

@@ -557,10 +557,22 @@ def _all_switch_crossings(vm, hb, coeffs, omega, n_steps: int):
     pext = h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
     grazes = turns & (jnp.sign(pext) != jnp.sign(p0)) & (jnp.sign(p0) == jnp.sign(p1))
     first_grazing = jnp.take_along_axis(ts, jnp.argmax(grazes, axis=1)[:, None], 1)[:, 0]
-    split = jnp.where(jnp.any(grazes, axis=1), first_grazing, 0.5)
+    grazing = jnp.any(grazes, axis=1)
+    split = jnp.where(grazing, first_grazing, 0.5)
     split = jnp.clip(split, 0.05, 0.95)
     t_mid = t0 + split * h
-    g_mid = along(t_mid)
+    # The middles of the steps are the constant phases 2π (j + 1/2) / n_steps (no trigonometry:
+    # it was 40 % of the search at R = 16); only the grazing steps, a few at most, are
+    # evaluated at their own node, 8 at a time.
+    q_half = _state_at_phases(hb, coeffs, omega, 2 * np.pi * (np.arange(n_steps) + 0.5) / n_steps)[0]
+    g_mid = jax.vmap(gfun)(t_mid, q_half)
+    (rows,) = jnp.nonzero(grazing, size=n_steps, fill_value=n_steps)
+
+    def at_grazing(gm, i):
+        r = jnp.where(i < n_steps, rows[jnp.minimum(i, n_steps - 1)], n_steps)  # past the end: dropped
+        return gm.at[r].set(along(t_mid[jnp.minimum(r, n_steps - 1)]), mode="drop")
+
+    g_mid = _in_chunks(jnp.sum(grazing), n_steps, at_grazing, g_mid)
     # Sub-steps [t0, t_mid] and [t_mid, t0 + h], in time order.
     sub_start = jnp.stack([t0, t_mid], axis=1).ravel()
     sub_h = jnp.stack([split * h, (1 - split) * h], axis=1).ravel()
