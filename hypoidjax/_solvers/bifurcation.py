@@ -485,7 +485,8 @@ def _locate_points(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: Brack
     call replaces a call per bracket: on the light rotor's branch (35 calls: 31 brackets, two
     peak sides, two folds located again) the dispatch and the host's work per call were a
     third of locating. A slot whose `ends`
-    are known with test values 0 is padding: its loop stops before the first iteration.
+    are known with test values 0 is padding: its loop stops before the first iteration, and
+    a padding slot with both ends at one point gets zero fields (no coefficients computed).
 
     **Returns:** ``(fields, iterations)``: a list of each slot's `point_fields` (the program
     splits them: separate buffers cost nothing to return, while slicing the stacked ones or
