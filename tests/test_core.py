@@ -343,8 +343,9 @@ class _Grazing(hj.AbstractSystem):
         return True
 
 
-@pytest.mark.parametrize("peak, half", [(0.5, 0.3), (0.3, 0.12)])
-def test_a_switch_grazing_inside_one_grid_step_is_found_twice(peak, half):
+# Six Newton steps from the chord of a sub-step much wider than the contact (0.3, 0.12): 2e-12.
+@pytest.mark.parametrize("peak, half, atol", [(0.5, 0.3, 1e-12), (0.3, 0.12, 1e-11)])
+def test_a_switch_grazing_inside_one_grid_step_is_found_twice(peak, half, atol):
     """The extremum node of `_all_switch_crossings`: a contact entered and left between two
     grid nodes (the values at both ends agree in sign) still gives both crossings, to Newton
     precision, and the monodromy of this linear system is then the exact ``exp(A T)``. The
@@ -362,8 +363,7 @@ def test_a_switch_grazing_inside_one_grid_step_is_found_twice(peak, half):
     coeffs = jnp.asarray([[0.0], [np.cos(w * t_star)], [np.sin(w * t_star)]])
     tc, k, valid, _, overflow = _all_switch_crossings(sys, hb, coeffs, w, n)
     assert int(jnp.sum(valid)) == 2 and not bool(overflow)
-    # Six Newton steps from the chord of a sub-step much wider than the contact: 2e-12 (of T = 2π).
-    np.testing.assert_allclose(np.asarray(tc[:2]), [t_star - half * h, t_star + half * h], rtol=0, atol=1e-11)
+    np.testing.assert_allclose(np.asarray(tc[:2]), [t_star - half * h, t_star + half * h], rtol=0, atol=atol)
     assert np.all(np.asarray(k[:2]) == 0)
     # The field is smooth across this switch (a marker only): saltation is the identity.
     a = np.array([[0.0, 1.0], [-1.0, -0.1]])

@@ -144,16 +144,28 @@ def _gauss_states(hb, coeffs, omega, t, grid, standard):
     qg, vg = qg.reshape(grid, 2, nd)[j], vg.reshape(grid, 2, nd)[j]
     # Zero-width intervals (the padding at T) have a zero exponent whatever the state.
     cut = ~standard & (t[:, 1] > t[:, 0])
-    (rows,) = jnp.nonzero(cut, size=k, fill_value=k)
 
-    def update(qv, i):
-        r = rows[jnp.minimum(i, k - 1)]
-        qi, vi = _state(hb, coeffs, omega, t[jnp.minimum(r, k - 1)].ravel())
-        r = jnp.where(i < k, r, k)  # past the end: dropped
-        return qv[0].at[r].set(qi.reshape(-1, 2, nd), mode="drop"), qv[1].at[r].set(vi.reshape(-1, 2, nd), mode="drop")
+    def exact(r):
+        qi, vi = _state(hb, coeffs, omega, t[r].ravel())
+        return qi.reshape(-1, 2, nd), vi.reshape(-1, 2, nd)
 
-    q, v = _in_chunks(jnp.sum(cut), k, update, (qg, vg))
+    q, v = _set_rows(cut, exact, (qg, vg))
     return q.reshape(2 * k, nd), v.reshape(2 * k, nd)
+
+
+def _set_rows(mask, values_at, out):
+    """`out` (arrays with leading axis n) with the rows where `mask` ``(n,)`` holds replaced by
+    ``values_at(rows)``, computed for 8 rows at a time (`_in_chunks`): for the few rows that
+    need an expensive evaluation (the trigonometric basis) among many that do not."""
+    n = mask.shape[0]
+    (rows,) = jnp.nonzero(mask, size=n, fill_value=n)
+
+    def update(out, i):
+        r = jnp.where(i < n, rows[jnp.minimum(i, n - 1)], n)  # past the rows (or the end): dropped
+        vals = values_at(jnp.minimum(r, n - 1))
+        return jax.tree.map(lambda o, x: o.at[r].set(x, mode="drop"), out, vals)
+
+    return _in_chunks(jnp.sum(mask), n, update, out)
 
 
 def _state(hb, coeffs, omega, t):
@@ -565,14 +577,7 @@ def _all_switch_crossings(vm, hb, coeffs, omega, n_steps: int):
     # it was 40 % of the search at R = 16); only the grazing steps, a few at most, are
     # evaluated at their own node, 8 at a time.
     q_half = _state_at_phases(hb, coeffs, omega, 2 * np.pi * (np.arange(n_steps) + 0.5) / n_steps)[0]
-    g_mid = jax.vmap(gfun)(t_mid, q_half)
-    (rows,) = jnp.nonzero(grazing, size=n_steps, fill_value=n_steps)
-
-    def at_grazing(gm, i):
-        r = jnp.where(i < n_steps, rows[jnp.minimum(i, n_steps - 1)], n_steps)  # past the end: dropped
-        return gm.at[r].set(along(t_mid[jnp.minimum(r, n_steps - 1)]), mode="drop")
-
-    g_mid = _in_chunks(jnp.sum(grazing), n_steps, at_grazing, g_mid)
+    g_mid = _set_rows(grazing, lambda r: along(t_mid[r]), jax.vmap(gfun)(t_mid, q_half))
     # Sub-steps [t0, t_mid] and [t_mid, t0 + h], in time order.
     sub_start = jnp.stack([t0, t_mid], axis=1).ravel()
     sub_h = jnp.stack([split * h, (1 - split) * h], axis=1).ravel()
