@@ -424,6 +424,27 @@ def test_two_jumps_inside_one_grid_step_get_their_saltations(piecewise_constant,
     np.testing.assert_allclose(mono, exact, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("n_other", [0, 3, 8, 9, 20])
+def test_interval_weights_are_those_of_each_interval(n_other):
+    """The exponential-collocation weights of a period cut at crossings: the half-steps share
+    one set, the padding (width 0) is the identity, and every other interval gets its own, also
+    past the first chunk of 8 (a mutation that computes one chunk only fails at 9 and 20)."""
+    from hypoidjax._solvers.floquet import _interval_weights, _stage_weights
+
+    rng = np.random.default_rng(n_other)
+    lam = jnp.asarray(rng.normal(-0.3, 1.0, 6) + 1j * rng.normal(0.0, 20.0, 6))
+    n, half = 48, 0.05
+    width = np.full(n, half)
+    kinds = rng.permutation(n)
+    width[kinds[:n_other]] = rng.uniform(0.0, half, n_other)  # cut by a crossing
+    width[kinds[n_other : n_other + 5]] = 0.0  # padding at T
+    standard = width == half
+    got = jax.jit(lambda w, s: _interval_weights(lam, w, s, half, 24))(jnp.asarray(width), jnp.asarray(standard))
+    want = _stage_weights(jnp.asarray(width)[:, None] * lam[None])
+    for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+        np.testing.assert_allclose(g, w, rtol=1e-13, atol=1e-15)
+
+
 @pytest.mark.parametrize("declared_twice", [False, True])
 def test_branch_multipliers_of_a_jumping_period_are_those_of_its_monodromy(declared_twice):
     """`branch_multipliers` propagates a period with crossings from its first crossing round to

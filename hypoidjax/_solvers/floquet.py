@@ -387,12 +387,25 @@ def _computed_once(tree):
 
 def _interval_weights(lam, width, standard, half, few):
     """`_stage_weights` of every interval: one set for the full half-steps (`standard`, of
-    width `half`), broadcast; those of the others (at most `few`) computed and scattered in."""
+    width `half`) and one for the empty ones (the padding at ``T``), broadcast; those of the
+    others (at most `few`) computed 8 at a time, as many as there are (`_in_chunks`: one pass
+    for up to four crossings a period), and scattered in."""
     n = width.shape[0]
-    idx = jnp.nonzero(~standard, size=few, fill_value=n)[0]
-    part = _stage_weights(width[jnp.minimum(idx, n - 1)][:, None] * lam[None])
     base = _computed_once(_stage_weights(half * lam))
-    return jax.tree.map(lambda b, p: jnp.broadcast_to(b, (n, *b.shape)).at[idx].set(p, mode="drop"), base, part)
+    out = jax.tree.map(lambda b: jnp.broadcast_to(b, (n, *b.shape)), base)
+    if few == 0:
+        return out
+    empty = _computed_once(_stage_weights(0.0 * lam))
+    out = jax.tree.map(lambda o, e: jnp.where((width == 0)[:, None], e, o), out, empty)
+    other = ~standard & (width > 0)
+    idx = jnp.nonzero(other, size=few, fill_value=n)[0]
+
+    def update(out, j):
+        rows = idx[jnp.minimum(j, few - 1)]
+        part = _stage_weights(width[jnp.minimum(rows, n - 1)][:, None] * lam[None])
+        return jax.tree.map(lambda o, p: o.at[rows].set(p, mode="drop"), out, part)
+
+    return _in_chunks(jnp.sum(other), few, update, out)
 
 
 def n_switches(system) -> int:
