@@ -12,7 +12,10 @@
   against the mesh coordinates'), so the points are not the same (their Ω differ by up to
   the printed value) and the ratio compares the cost of the same number of points: with
   Floquet and locating, with Floquet alone, and the harmonic balance alone; the best of
-  `--interleaved` runs of each, full and condensed in alternation.
+  `--interleaved` runs of each, full and condensed in alternation. Then both over the whole
+  band with Floquet and locating (the best of `--band-rounds` alternating runs), per branch
+  and per point: the target's reading (the first points, at the lowest frequencies, are the
+  uncondensed solver's cheapest).
 - **whole branch**: the condensed branch with the harmonic balance alone, with Floquet, and
   with locating too, the best of `--interleaved` runs of each in alternation.
 - **(c) NI**: `steady_state` (Dopri8, rtol = atol = 1e-10, `--ni-transient` transient +
@@ -28,7 +31,7 @@
   state) against a per-point monodromy loop, `--floquet-rounds` interleaved rounds.
 
     python benchmarks/bench_rotor.py [--harmonics 8] [--full-points 30] [--ni-points 3] [--dense-points 40]
-        [--floquet-rounds 10] [--interleaved 7]
+        [--floquet-rounds 10] [--interleaved 7] [--band-rounds 3]
 """
 
 import argparse
@@ -73,6 +76,7 @@ def main():
     ap.add_argument("--ni-transient", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--interleaved", type=int, default=7, help="alternating repeats of (b) and the whole branch")
+    ap.add_argument("--band-rounds", type=int, default=3, help="alternating runs of the whole-band full/condensed pair")
     ap.add_argument("--dense-points", type=int, default=40)
     ap.add_argument("--floquet-rounds", type=int, default=10)
     args = ap.parse_args()
@@ -152,6 +156,18 @@ def main():
         f"alone, {cond_nolocate:.3f} s with Floquet, {cond_all:.3f} s with locating too"
     )
     warm = min(warm, cond_all)
+    # The whole band, as the issue's target reads: every point of both branches, with Floquet
+    # and locating (the uncondensed one 20-30x slower: --band-rounds alternating runs each).
+    bfull, full_band_cold = timed(lambda: branch(full)())
+    nf = len(bfull)
+    runs = [lambda: branch(full)().omega, lambda: branch(cond)().omega]
+    full_band, cond_band = best_interleaved(runs, args.band_rounds)
+    print(
+        f"    whole band 20-800 Hz, Floquet and locating, best of {args.band_rounds} interleaved: "
+        f"full {full_band:.2f} s ({nf} points, cold {full_band_cold:.1f} s) vs condensed {cond_band:.3f} s "
+        f"({n} points) -> {full_band / cond_band:.1f}x per branch, {(full_band / nf) / (cond_band / n):.1f}x per point"
+    )
+    warm = min(warm, cond_band)
 
     d = b.to_numpy()
     pick = np.linspace(0, n - 1, args.ni_points + 2).astype(int)[1:-1]
