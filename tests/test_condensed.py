@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import finite_difference_jacobian
+from helpers import finite_difference_jacobian, recomputed_broadcasts
 
 import hypoidjax as hj
 from hypoidjax._solvers.condensed import CondensedHarmonicBalance
@@ -331,6 +331,29 @@ def test_defective_state_matrix_is_refused():
     traced = jax.jit(lambda u: u.with_spectrum().spectrum.xinv)(undeclared)
     assert bool(jnp.all(jnp.isnan(traced)))
     assert bool(jnp.all(jnp.isfinite(jax.jit(lambda u: u.with_spectrum().spectrum.xinv)(s))))
+
+
+def test_structured_monodromy_computes_its_weights_once(hbs):
+    """The collocation weights of the standard half-step are computed once per period, not
+    once per interval: no fusion of the compiled monodromy broadcasts a computed exponential
+    over the intervals (the driveline's monodromy took 4.0 ms so, 0.88 ms without; the check
+    finds the broadcast in the program compiled without `_computed_once`)."""
+    from hypoidjax._solvers import floquet
+
+    full, _ = hbs
+    system = chain()
+    coeffs = jax.ShapeDtypeStruct((2 * R + 1, system.ndof), jnp.float64)
+    omega = jax.ShapeDtypeStruct((), jnp.float64)
+
+    def hlo():
+        fn = jax.jit(lambda c, w: floquet._structured_monodromy(system, full, c, w, 64))
+        return fn.lower(coeffs, omega).compile().as_text()
+
+    assert recomputed_broadcasts(hlo()) == []
+    with pytest.MonkeyPatch.context() as mp:  # the check bites: the weights recomputed per interval
+        mp.setattr(floquet, "_computed_once", lambda tree: tree)
+        if not recomputed_broadcasts(hlo()):
+            pytest.skip("this XLA does not recompute a broadcast fused producer (measured on jaxlib 0.10)")
 
 
 @pytest.mark.slow
