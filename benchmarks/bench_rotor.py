@@ -14,8 +14,8 @@
   Floquet and locating, with Floquet alone, and the harmonic balance alone; the best of
   `--interleaved` runs of each, full and condensed in alternation. Then both over the whole
   band with Floquet and locating (the best of `--band-rounds` alternating runs), per branch
-  and per point: the target's reading (the first points, at the lowest frequencies, are the
-  uncondensed solver's cheapest).
+  and per point (the first points, at the lowest frequencies, are the uncondensed solver's
+  cheapest, so the two comparisons differ).
 - **whole branch**: the condensed branch with the harmonic balance alone, with Floquet, and
   with locating too, the best of `--interleaved` runs of each in alternation.
 - **(c) NI**: `steady_state` (Dopri8, rtol = atol = 1e-10, `--ni-transient` transient +
@@ -156,8 +156,8 @@ def main():
         f"alone, {cond_nolocate:.3f} s with Floquet, {cond_all:.3f} s with locating too"
     )
     warm = min(warm, cond_all)
-    # The whole band, as the target reads: every point of both branches, with Floquet
-    # and locating (the uncondensed one 20-30x slower: --band-rounds alternating runs each).
+    # The whole band 20-800 Hz: every point of both branches, with Floquet and locating (the
+    # uncondensed one 20-30x slower: --band-rounds alternating runs each).
     bfull, full_band_cold = timed(lambda: branch(full)())
     nf = len(bfull)
     runs = [lambda: branch(full)().omega, lambda: branch(cond)().omega]

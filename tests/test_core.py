@@ -428,7 +428,7 @@ def test_two_jumps_inside_one_grid_step_get_their_saltations(piecewise_constant,
 def test_interval_weights_are_those_of_each_interval(n_other):
     """The exponential-collocation weights of a period cut at crossings: the half-steps share
     one set, the padding (width 0) is the identity, and every other interval gets its own, also
-    past the first chunk of 8 (a mutation that computes one chunk only fails at 9 and 20)."""
+    past the first chunk of 8 (computing one chunk only would fail at 9 and 20)."""
     from hypoidjax._solvers.floquet import _interval_weights, _stage_weights
 
     rng = np.random.default_rng(n_other)

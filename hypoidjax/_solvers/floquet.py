@@ -388,8 +388,8 @@ def _computed_once(tree):
 def _interval_weights(lam, width, standard, half, few):
     """`_stage_weights` of every interval: one set for the full half-steps (`standard`, of
     width `half`) and one for the empty ones (the padding at ``T``), broadcast; those of the
-    others (at most `few`) computed 8 at a time, as many as there are (`_in_chunks`: one pass
-    for up to four crossings a period), and scattered in."""
+    others computed 8 at a time, as many as there are (`_set_rows`: one pass for up to four
+    crossings a period). `few` 0: every interval is a half-step."""
     n = width.shape[0]
     base = _computed_once(_stage_weights(half * lam))
     out = jax.tree.map(lambda b: jnp.broadcast_to(b, (n, *b.shape)), base)
@@ -398,14 +398,7 @@ def _interval_weights(lam, width, standard, half, few):
     empty = _computed_once(_stage_weights(0.0 * lam))
     out = jax.tree.map(lambda o, e: jnp.where((width == 0)[:, None], e, o), out, empty)
     other = ~standard & (width > 0)
-    idx = jnp.nonzero(other, size=few, fill_value=n)[0]
-
-    def update(out, j):
-        rows = idx[jnp.minimum(j, few - 1)]
-        part = _stage_weights(width[jnp.minimum(rows, n - 1)][:, None] * lam[None])
-        return jax.tree.map(lambda o, p: o.at[rows].set(p, mode="drop"), out, part)
-
-    return _in_chunks(jnp.sum(other), few, update, out)
+    return _set_rows(other, lambda r: _stage_weights(width[r][:, None] * lam[None]), out)
 
 
 def n_switches(system) -> int:
