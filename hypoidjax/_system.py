@@ -31,7 +31,9 @@ class LinearStructure(eqx.Module):
     of ``B``) and ``M`` = `system.mass_matrix()`. ``K`` includes any linear reference spring the
     system moves out of ``g`` (e.g. the mean mesh stiffness along the mean line of action), so
     that the dynamic stiffness ``K - (rω)² M + i rω C`` is invertible for every harmonic r ≥ 1
-    and, on the complement of `rigid_modes`, for r = 0.
+    and, on the complement of `rigid_modes`, for r = 0; ``C`` likewise any reference damper
+    (the structured Floquet is exact for the linear part and collocates only ``g``'s Jacobian,
+    so the smaller that Jacobian the more accurate its default steps).
 
     - `M`, `C`, `K`: ``(ndof, ndof)`` constant matrices.
     - `basis`: ``B``, ``(ndof, m)``; the condensed harmonic balance solves for the harmonics of

@@ -286,3 +286,35 @@ def test_floquet_matches_flow_monodromy(rotor):
     mu = np.asarray(fl.multipliers)
     np.testing.assert_allclose(np.abs(mu[:8]), np.abs(mu_ref[:8]), atol=1e-4)
     assert bool(fl.stable)
+
+
+def _matched_error(a, b):
+    """Largest distance between the multipliers `a` and `b` paired one to one (greedy, nearest first)."""
+    a, b = list(np.asarray(a)), list(np.asarray(b))
+    worst = 0.0
+    while a:
+        d = np.abs(np.asarray(a)[:, None] - np.asarray(b)[None, :])
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        worst = max(worst, float(d[i, j]))
+        a.pop(i), b.pop(j)
+    return worst
+
+
+def test_default_floquet_steps_resolve_every_multiplier(rotor):
+    """The bare Table 6.1 rotor at 60 Hz mesh frequency (long period, the mesh mode many
+    radians per step): every multiplier of the default-step structured monodromy against the
+    finite-difference flow monodromy (its own error about 2e-7) and against 1024 steps. With
+    the mesh damping collocated instead of in the structure's exact linear part, the default
+    steps missed a multiplier of modulus 0.012 by 2e-5 here (7.5e-9 with it), and a pair of
+    modulus 0.155 by 5e-3 on the coupled driveline at 50 Hz."""
+    R = 6
+    cond, aft = CondensedHarmonicBalance(R), HarmonicBalance(R)
+    w = rotor.hz_to_omega(60.0)
+    sol = solve_hbm(rotor, w, cond)
+    assert bool(sol.converged)
+    mu = floquet(rotor, aft, sol.coeffs, w).multipliers
+    fine = floquet(rotor, aft, sol.coeffs, w, n_steps=1024).multipliers
+    _, q, v, _ = aft.states(sol.coeffs, w)
+    flow = system_multipliers(rotor, hj.flow_monodromy(rotor, jnp.concatenate([q[0], v[0]]), w))
+    assert _matched_error(mu, fine) < 1e-7
+    assert _matched_error(mu, flow) < 1e-6

@@ -157,7 +157,10 @@ def test_no_contact_loss_hbm_equals_linear_receptance(light):
     M = np.asarray(rotor.assembled("mass"))
     K = np.asarray(rotor.assembled("stiffness"))
     C = np.array(rotor.assembled("damping"))
-    C[1:13, 1:13] += c_m * np.outer(h, h)
+    i = rotor.component_names.index("mesh")
+    idx = np.asarray(rotor.dof_maps[i])
+    C[np.ix_(idx, idx)] -= np.asarray(rotor.components[i].damping())  # the structural damping alone
+    C[1:13, 1:13] += c_m * np.outer(h, h)  # and the mesh's viscous damping, written out
     for hz in (90.0, 250.0, 420.0):
         w = rotor.hz_to_omega(hz)
         sol = hj.solve_hbm(rotor, w, hb)

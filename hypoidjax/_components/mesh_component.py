@@ -4,10 +4,15 @@ Local coordinates ``[q_p, q_g]``, each ``[x, y, z, θx, θy, θz]`` in the body'
 (spin about local z, see [`hypoidjax.MeshModel`][] for frames and signs). The mesh phase is
 ``φ = ω t`` (ω the mesh frequency [rad/s]).
 
-**Reference spring.** `stiffness()` holds ``k_ref h₀ h₀ᵀ`` with ``k_ref`` the drive flank's
-mean stiffness and ``h₀`` its mean ``[n, r × n]`` vectors: the linear structure then has
-the mesh's mean stiffness and a regular compliance except along the free rotation. The
-reduced force carries only the difference, ``g = -h F_m + k_ref h₀ h₀ᵀ q`` projected on the basis.
+**Reference spring and damper.** `stiffness()` holds ``k_ref h₀ h₀ᵀ`` and `damping()`
+``c_ref h₀ h₀ᵀ``, with ``k_ref``, ``c_ref`` the drive flank's mean stiffness and damping and
+``h₀`` its mean ``[n, r × n]`` vectors: the linear structure then has the mesh's mean stiffness
+(a regular compliance except along the free rotation) and its mean damping. The reduced force
+carries only the difference, ``g = -h F_m + h₀ h₀ᵀ (k_ref q + c_ref q')`` projected on the
+basis, which vanishes in contact with constant coefficients. The damper matters to Floquet:
+the structured monodromy treats the linear part exactly and collocates only ``g``'s Jacobian,
+and with the whole mesh damping left in ``g`` the default 64 steps had multiplier errors up
+to 5e-3 on the coupled driveline at 50 Hz (below 1e-8 with it, `tests/test_driveline.py`).
 
 **Basis.** With a constant line of action and mesh point on each flank (one Fourier
 coefficient in `n_p`, `r_p`, `n_g`, `r_g`) the mesh force acts through ``m = 2`` coordinates,
@@ -71,9 +76,18 @@ class MeshComponent(AbstractReducedComponent):
         """``k_ref``: the drive flank's mean stiffness [N/m]."""
         return self.mesh.drive.stiffness[0]
 
+    @property
+    def reference_damping(self):
+        """``c_ref``: the drive flank's mean damping [N s/m]."""
+        return self.mesh.drive.damping[0]
+
     def stiffness(self):
         h = self.h_mean("drive")
         return self.reference_stiffness * jnp.outer(h, h)
+
+    def damping(self):
+        h = self.h_mean("drive")
+        return self.reference_damping * jnp.outer(h, h)
 
     def basis(self):
         if self.constant_geometry:
@@ -104,16 +118,17 @@ class MeshComponent(AbstractReducedComponent):
         return jnp.where(use_drive, fd, fc), use_drive, hd @ q, xd, hd, hc
 
     def reduced_force(self, t, z, zdot, omega):
-        kref = self.reference_stiffness
+        kref, cref = self.reference_stiffness, self.reference_damping
         if self.constant_geometry:
             phase = omega * t
             fd, xd = self._flank_force("drive", z[0], zdot[0], phase, omega)
             fc, _ = self._flank_force("coast", z[1], zdot[1], phase, omega)
             use_drive = xd >= self.mesh.side_switch * self.mesh.backlash
-            return jnp.stack([jnp.where(use_drive, -fd, 0.0) + kref * z[0], jnp.where(use_drive, 0.0, -fc)])
+            ref = kref * z[0] + cref * zdot[0]
+            return jnp.stack([jnp.where(use_drive, -fd, 0.0) + ref, jnp.where(use_drive, 0.0, -fc)])
         fm, use_drive, _, _, hd, hc = self.mesh_force(t, z, zdot, omega)
         h0 = self.h_mean("drive")
-        return -jnp.where(use_drive, hd, hc) * fm + kref * h0 * (h0 @ z)
+        return -jnp.where(use_drive, hd, hc) * fm + h0 * (kref * (h0 @ z) + cref * (h0 @ zdot))
 
     def jacobian_piecewise_constant(self) -> bool:
         """True for constant stiffness, damping and geometry (the transmission error may vary:
