@@ -1,6 +1,8 @@
 """Condensed harmonic balance against the full residual, closed forms and finite differences;
 rigid-mode gauge of the full residual; Floquet multipliers without the rigid modes."""
 
+from functools import partial
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -360,9 +362,10 @@ def test_structured_monodromy_computes_its_weights_once(hbs):
 @pytest.mark.parametrize("make, omega", [(chain, 1.3), (driveline, 1.7)])
 def test_structured_monodromy_equals_dense_magnus(hbs, make, omega):
     """Exponential collocation in the eigenbasis against the dense Magnus propagators: the same
-    monodromy at 2048 steps (to 1e-11 relative), and fourth-order convergence (error ratio
-    above 8 per halving) where the switch functions mark every kink (the driveline; the chain's
-    kink moves with its time-varying direction, so both methods converge slowly there)."""
+    monodromy at 2048 steps (to 1e-11 relative), and sixth-order convergence with three stages
+    (error ratio above 32 per halving), fourth with two (above 8), where the switch functions
+    mark every kink (the driveline; the chain's kink moves with its time-varying direction, so
+    every method converges slowly there)."""
     from hypoidjax._solvers.floquet import _dense_monodromy, _structured_monodromy
 
     full, _ = hbs
@@ -384,9 +387,18 @@ def test_structured_monodromy_equals_dense_magnus(hbs, make, omega):
         atol=1e-11,
     )
     if make is driveline:
-        errs = [float(jnp.max(jnp.abs(mono(_structured_monodromy, n) - fine))) for n in (64, 128, 256)]
-        assert errs[0] / errs[1] > 8 and errs[1] / errs[2] > 8, errs
-        assert errs[0] < 1e-7 * scale, errs
+
+        def errs(stages, steps):
+            method = partial(_structured_monodromy, stages=stages)
+            return [float(jnp.max(jnp.abs(mono(method, n) - fine))) for n in steps]
+
+        # the default three stages on the full steps: sixth order (ratios 69 and 65 measured)
+        e = errs(3, (16, 32, 64))
+        assert e[0] / e[1] > 32 and e[1] / e[2] > 32, e
+        assert e[2] < 1e-9 * scale, e
+        # two stages: fourth order (ratios 17 and 16)
+        e = errs(2, (32, 64, 128))
+        assert e[0] / e[1] > 8 and e[1] / e[2] > 8, e
 
 
 def test_condensed_linear_receptance_closed_form(hbs):

@@ -445,6 +445,36 @@ def test_interval_weights_are_those_of_each_interval(n_other):
         np.testing.assert_allclose(g, w, rtol=1e-13, atol=1e-15)
 
 
+@pytest.mark.parametrize("stages", [2, 3])
+def test_stage_weights_are_the_collocation_integrals(stages):
+    """``a_ij = ∫₀^{c_i} e^{z(c_i-σ)} ℓ_j(σ) dσ`` and ``b_j`` (the same to 1) against a 64-point
+    Gauss-Legendre quadrature, for ``z`` on both sides of the series' switch at ``|z| = 1``,
+    strongly damped and fast-oscillating; the nodes are the Gauss nodes and the ``ℓ_j`` their
+    Lagrange polynomials (``ℓ_j(c_i) = δ_ij``)."""
+    from hypoidjax._solvers.floquet import _gauss_nodes, _lagrange_coefficients, _stage_weights
+
+    z = np.array([1e-9, 0.3 + 0.2j, -0.7j, 0.999, -1.001, 2.5 + 3j, -25.0 + 5j, 30j, -1e-3 + 15j])
+    nodes = _gauss_nodes(stages)
+    p = _lagrange_coefficients(nodes)
+    ell = [[np.polynomial.polynomial.polyval(c, p[j]) for j in range(stages)] for c in nodes]
+    np.testing.assert_allclose(ell, np.eye(stages), atol=1e-13)
+    x, w = np.polynomial.legendre.leggauss(64)
+
+    def integral(c, j):
+        sig = 0.5 * c * (x + 1)
+        ell = np.polynomial.polynomial.polyval(sig, p[j])
+        return 0.5 * c * np.sum(w * np.exp(z[:, None] * (c - sig)) * ell, axis=1)
+
+    e, ec, a, b = _stage_weights(jnp.asarray(z), stages)
+    np.testing.assert_allclose(e, np.exp(z), rtol=1e-15)
+    for i, c in enumerate(nodes):
+        np.testing.assert_allclose(ec[i], np.exp(c * z), rtol=1e-15)
+        for j in range(stages):
+            np.testing.assert_allclose(a[i][j], integral(c, j), rtol=1e-13, atol=1e-15)
+    for j in range(stages):
+        np.testing.assert_allclose(b[j], integral(1.0, j), rtol=1e-13, atol=1e-15)
+
+
 @pytest.mark.parametrize("declared_twice", [False, True])
 def test_branch_multipliers_of_a_jumping_period_are_those_of_its_monodromy(declared_twice):
     """`branch_multipliers` propagates a period with crossings from its first crossing round to

@@ -245,31 +245,56 @@ def _low_rank(vm) -> _LowRank:
 
 _GAUSS = (0.5 - math.sqrt(3.0) / 6.0, 0.5 + math.sqrt(3.0) / 6.0)
 
+#: Collocation stages of the structured monodromy on each full step. On the coupled driveline
+#: (36 DOF, 50-500 Hz, 64 steps) the worst multiplier error against 1024 steps is 5.0e-9 with
+#: three stages on the 64 steps, 8.9e-9 with two on the 128 half-steps, and the monodromy
+#: takes 0.79-0.84x the time (the branch's Floquet, 308 points, 0.40 -> 0.36 s).
+STRUCTURED_STAGES = 3
 
-def _stage_weights(z):
+
+def _gauss_nodes(stages: int) -> np.ndarray:
+    """The `stages` Gauss-Legendre nodes on ``[0, 1]``."""
+    return 0.5 * (np.polynomial.legendre.leggauss(stages)[0] + 1.0)
+
+
+def _lagrange_coefficients(nodes: np.ndarray) -> np.ndarray:
+    """``P (s, s)`` with ``ℓ_j(σ) = Σ_m P[j, m] σᵐ`` the Lagrange polynomials through `nodes`."""
+    return np.linalg.inv(np.vander(nodes, increasing=True)).T
+
+
+def _phi_functions(w, count: int):
+    """``φ_k(w) = Σᵢ wⁱ/(i + k)!`` for ``k = 1..count`` (any shape): the Taylor series for
+    ``|w| < 1`` (20 terms: below 10⁻¹⁷), else ``φ_{k+1} = (φ_k - 1/k!)/w`` from ``φ₀ = eʷ``
+    (its cancellation is worst at ``|w| = 1``; the tests check the weights to 1e-13 there)."""
+    small = jnp.abs(w) < 1.0
+    ws = jnp.where(small, 2.0, w)  # the recurrence's branch, never 0 or near it
+    phi, rec = [], jnp.exp(ws)
+    for k in range(count):
+        rec = (rec - 1.0 / math.factorial(k)) / ws
+        t = jnp.zeros_like(w)
+        for i in range(19, -1, -1):
+            t = 1.0 / math.factorial(i + k + 1) + w * t
+        phi.append(jnp.where(small, t, rec))
+    return phi
+
+
+def _stage_weights(z, stages: int = 2):
     """Exponential Gauss-collocation weights for ``z = λh`` (any shape): ``(e^z, e^{c_i z}, a_ij, b_j)``.
 
-    ``a_ij = ∫₀^{c_i} e^{z(c_i-σ)} ℓ_j(σ) dσ``, ``b_j = ∫₀¹ e^{z(1-σ)} ℓ_j(σ) dσ`` with the linear
-    Lagrange polynomials ``ℓ_j`` through the two Gauss nodes, from
-    ``∫₀^c e^{z(c-σ)} dσ = (e^{cz} - 1)/z`` and ``∫₀^c e^{z(c-σ)} σ dσ = (e^{cz} - 1 - cz)/z²``
-    (Taylor series of ``φ₁, φ₂`` for ``|z| < 1/2``, 14 terms: below 10⁻¹⁶ relative).
+    ``a_ij = ∫₀^{c_i} e^{z(c_i-σ)} ℓ_j(σ) dσ``, ``b_j = ∫₀¹ e^{z(1-σ)} ℓ_j(σ) dσ`` with the
+    Lagrange polynomials ``ℓ_j`` through the `stages` Gauss nodes ``c_i``, from
+    ``∫₀^c e^{z(c-σ)} σᵐ dσ = m! c^{m+1} φ_{m+1}(cz)``. Two stages: order 4; three: order 6.
     """
-    c1, c2 = _GAUSS
-    small = jnp.abs(z) < 0.5
-    zs = jnp.where(small, 1.0, z)
-    out = []
-    for c in (c1, c2, 1.0):
-        e = jnp.exp(c * z)
-        w = c * z
-        t1, t2 = jnp.zeros_like(z), jnp.zeros_like(z)
-        for k in range(13, -1, -1):  # φ₁(w) = Σ wᵏ/(k+1)!, φ₂(w) = Σ wᵏ/(k+2)!
-            t1 = 1.0 / math.factorial(k + 1) + w * t1
-            t2 = 1.0 / math.factorial(k + 2) + w * t2
-        i0 = jnp.where(small, c * t1, (e - 1) / zs)
-        i1 = jnp.where(small, c**2 * t2, (e - 1 - c * zs) / zs**2)
-        out.append((e, ((c2 * i0 - i1) / (c2 - c1), (i1 - c1 * i0) / (c2 - c1))))
-    (e1, a1), (e2, a2), (e, b) = out
-    return e, (e1, e2), (a1, a2), b
+    nodes = _gauss_nodes(stages) if stages != 2 else np.asarray(_GAUSS)
+    p = _lagrange_coefficients(nodes)
+
+    def integrals(c):  # ∫₀^c e^{z(c-σ)} ℓ_j(σ) dσ for every j
+        phi = _phi_functions(c * z, stages)
+        mono = [math.factorial(m) * c ** (m + 1) * phi[m] for m in range(stages)]
+        return tuple(sum(p[j, m] * mono[m] for m in range(stages)) for j in range(stages))
+
+    ec = tuple(jnp.exp(c * z) for c in nodes)
+    return jnp.exp(z), ec, tuple(integrals(c) for c in nodes), integrals(1.0)
 
 
 def _reduced_jacobians(vm, spec: _LowRank, t, q, v, omega):
@@ -283,51 +308,57 @@ def _reduced_jacobians(vm, spec: _LowRank, t, q, v, omega):
     return jq @ spec.v_q + jv @ spec.v_v
 
 
-def _collocation_factors(vm, spec: _LowRank, hb, coeffs, omega, t0, h, weights=None):
+def _collocation_factors(vm, spec: _LowRank, hb, coeffs, omega, t0, h, weights=None, stages: int = 2):
     """Propagators of the steps ``[t0, t0 + h]`` in the eigenbasis: ``diag(d) + L R`` (arrays of steps).
 
-    Exponential Gauss collocation with two stages: ``A₀`` exactly (the diagonal ``e^{λh}``), the
-    low-rank time-varying part ``U J(t) V`` collocated at the Gauss nodes; fourth order in ``h``
-    for a smooth ``J`` (the order of the Magnus steps it replaces, checked in the tests).
-    `weights`: `_stage_weights` of ``λh`` if known (default: computed). Returns ``d (k, 2n)``,
-    ``L (k, 2n, 2 ma)``, ``R (k, 2 ma, 2n)``.
+    Exponential Gauss collocation with `stages` stages: ``A₀`` exactly (the diagonal
+    ``e^{λh}``), the low-rank time-varying part ``U J(t) V`` collocated at the Gauss nodes;
+    order ``2 stages`` in ``h`` for a smooth ``J`` (two: the order of the Magnus steps it
+    replaces, checked in the tests). `weights`: `_stage_weights` of ``λh`` if known (default:
+    computed; their count of stages wins). Returns ``d (k, 2n)``, ``L (k, 2n, s ma)``,
+    ``R (k, s ma, 2n)``.
     """
-    c1, c2 = _GAUSS
-    tn = jnp.stack([t0 + c1 * h, t0 + c2 * h], axis=1)  # (k, 2)
+    ez, ec, a, bw = _stage_weights(h[:, None] * spec.lam[None, :], stages) if weights is None else weights
+    ns = len(ec)
+    nodes = _gauss_nodes(ns) if ns != 2 else np.asarray(_GAUSS)
+    tn = t0[:, None] + h[:, None] * jnp.asarray(nodes)[None, :]  # (k, s)
     q, v = _state(hb, coeffs, omega, tn.ravel())
     jr = _reduced_jacobians(vm, spec, tn.ravel(), q, v, omega)
-    jr = jr.reshape(t0.shape[0], 2, *jr.shape[1:])  # (k, 2, ma, 2n)
-    ez, ec, a, bw = _stage_weights(h[:, None] * spec.lam[None, :]) if weights is None else weights
+    jr = jr.reshape(t0.shape[0], ns, *jr.shape[1:])  # (k, s, ma, 2n)
     hh = h[:, None, None]
     uin = spec.u_in[None]
-    blocks = [[hh * (jr[:, i] @ _block_left(spec, a[i][j], uin)) for j in range(2)] for i in range(2)]
+    blocks = [[hh * (jr[:, i] @ _block_left(spec, a[i][j], uin)) for j in range(ns)] for i in range(ns)]
     ma = spec.u_in.shape[1]
-    s = jnp.eye(2 * ma) - jnp.block(blocks)
-    r0 = jnp.concatenate([_block_right(spec, ec[i][:, None, :], jr[:, i]) for i in range(2)], axis=1)
-    left = jnp.concatenate([_block_left(spec, bw[0], uin), _block_left(spec, bw[1], uin)], axis=2) * hh
-    sinv = _linalg.inv(s)  # (k, 2 ma, 2 ma): cheaper than eliminating with the 2n columns of r0
+    s = jnp.eye(ns * ma) - jnp.block(blocks)
+    r0 = jnp.concatenate([_block_right(spec, ec[i][:, None, :], jr[:, i]) for i in range(ns)], axis=1)
+    left = jnp.concatenate([_block_left(spec, bw[j], uin) for j in range(ns)], axis=2) * hh
+    sinv = _linalg.inv(s)  # (k, s ma, s ma): cheaper than eliminating with the 2n columns of r0
     return ez, left, sinv @ r0
 
 
-def _structured_monodromy(vm, hb, coeffs, omega, n_steps):
+def _structured_monodromy(vm, hb, coeffs, omega, n_steps, stages: int = STRUCTURED_STAGES):
     """`monodromy` for a system with a `structure()`: exponential collocation in A₀'s eigenbasis.
 
-    The same intervals and saltations as the general path (`_switch_intervals`), but each
-    propagator is ``diag(e^{λh}) + L R`` of rank ``2 ma`` (``ma`` = reduced coordinates + rigid
-    modes) and the monodromy is accumulated by low-rank updates, ``O(n² ma)`` per interval
-    instead of the ``O(n³)`` exponentials and products of dense ``2n x 2n`` matrices.
+    The `n_steps` steps of the period (not half-steps), cut at every switch crossing with its
+    saltation as on the general path (`_switch_intervals`); each propagator is
+    ``diag(e^{λh}) + L R`` of rank ``stages · ma`` (``ma`` = reduced coordinates + rigid modes)
+    and the monodromy is accumulated by low-rank updates, ``O(n² ma)`` per interval instead of
+    the ``O(n³)`` exponentials and products of dense ``2n x 2n`` matrices. Three stages on the
+    full steps (order 6 for a smooth field; lower where the linear part is many radians per
+    step) are as accurate as two on the half-steps, with 3/4 of the stages (see
+    `STRUCTURED_STAGES`).
     """
     spec = _low_rank(vm)
     period = hb.period(omega)
     h = period / n_steps
     if n_switches(vm) == 0:
         t0, width = jnp.arange(n_steps) * h, jnp.full(n_steps, h)
-        weights = _interval_weights(spec.lam, width, jnp.ones(n_steps, bool), h, 0)
+        weights = _interval_weights(spec.lam, width, jnp.ones(n_steps, bool), h, 0, stages)
         return _accumulate(spec, _collocation_factors(vm, spec, hb, coeffs, omega, t0, width, weights))
 
     def propagate(start, width, standard, saltation):
-        few = 0 if saltation is None else 2 * _crossing_cap(n_steps)  # intervals not of width h/2
-        weights = _interval_weights(spec.lam, width, standard, 0.5 * h, few)
+        few = 0 if saltation is None else 2 * _crossing_cap(n_steps)  # intervals not of width h
+        weights = _interval_weights(spec.lam, width, standard, h, few, stages)
         factors = _collocation_factors(vm, spec, hb, coeffs, omega, start, width, weights)
         if saltation is not None:
             a, b = saltation
@@ -337,7 +368,7 @@ def _structured_monodromy(vm, hb, coeffs, omega, n_steps):
         # Two intervals per scan step: half the sequential steps.
         return _accumulate(spec, _two_by_two(spec, factors))
 
-    return _stepped(vm, hb, coeffs, omega, n_steps, propagate)
+    return _stepped(vm, hb, coeffs, omega, n_steps, propagate, per_step=1)
 
 
 def _accumulate(spec: _LowRank, factors):
@@ -385,20 +416,20 @@ def _computed_once(tree):
     return jax.tree.map(lambda x: x @ jnp.eye(x.shape[-1], dtype=x.dtype), tree)
 
 
-def _interval_weights(lam, width, standard, half, few):
-    """`_stage_weights` of every interval: one set for the full half-steps (`standard`, of
-    width `half`) and one for the empty ones (the padding at ``T``), broadcast; those of the
-    others computed 8 at a time, as many as there are (`_set_rows`: one pass for up to four
-    crossings a period). `few` 0: every interval is a half-step."""
+def _interval_weights(lam, width, standard, step, few, stages: int = 2):
+    """`_stage_weights` (with `stages`) of every interval: one set for the grid intervals
+    (`standard`, of width `step`) and one for the empty ones (the padding at ``T``),
+    broadcast; those of the others computed 8 at a time, as many as there are (`_set_rows`:
+    one pass for up to four crossings a period). `few` 0: every interval is a grid interval."""
     n = width.shape[0]
-    base = _computed_once(_stage_weights(half * lam))
+    base = _computed_once(_stage_weights(step * lam, stages))
     out = jax.tree.map(lambda b: jnp.broadcast_to(b, (n, *b.shape)), base)
     if few == 0:
         return out
-    empty = _computed_once(_stage_weights(0.0 * lam))
+    empty = _computed_once(_stage_weights(0.0 * lam, stages))
     out = jax.tree.map(lambda o, e: jnp.where((width == 0)[:, None], e, o), out, empty)
     other = ~standard & (width > 0)
-    return _set_rows(other, lambda r: _stage_weights(width[r][:, None] * lam[None]), out)
+    return _set_rows(other, lambda r: _stage_weights(width[r][:, None] * lam[None], stages), out)
 
 
 def n_switches(system) -> int:
@@ -414,12 +445,13 @@ def _crossing_cap(n_steps: int) -> int:
     return min(n_steps, max(8, n_steps // 2))
 
 
-def _stepped(vm, hb, coeffs, omega, n_steps, propagate):
+def _stepped(vm, hb, coeffs, omega, n_steps, propagate, per_step: int = 2):
     """`propagate(start, width, standard, saltation)` over the intervals of one period.
 
     A period without a switch crossing (say a rotor that never loses contact) is the
-    ``2 n_steps`` half-steps alone, with `saltation` None; a period with crossings is cut at
-    them too, with `saltation` ``(a, b)`` (`_switch_intervals`). An XLA conditional: one branch
+    ``per_step · n_steps`` equal intervals alone (half-steps by default), with `saltation`
+    None; a period with crossings is cut at them too, with `saltation` ``(a, b)``
+    (`_switch_intervals`). An XLA conditional: one branch
     runs. NaN where the period has more crossings than `_crossing_cap` (not resolved).
     """
     crossings = _all_switch_crossings(vm, hb, coeffs, omega, n_steps)
@@ -428,24 +460,25 @@ def _stepped(vm, hb, coeffs, omega, n_steps, propagate):
     overflow = overflow | (jnp.sum(valid) > _crossing_cap(n_steps))
 
     def smooth():
-        n2 = 2 * n_steps
-        return propagate(jnp.arange(n2) * (0.5 * h), jnp.full(n2, 0.5 * h), jnp.ones(n2, bool), None)
+        n2 = per_step * n_steps
+        return propagate(jnp.arange(n2) * (h / per_step), jnp.full(n2, h / per_step), jnp.ones(n2, bool), None)
 
     def switched():
-        return propagate(*_switch_intervals(vm, hb, coeffs, omega, n_steps, crossings))
+        return propagate(*_switch_intervals(vm, hb, coeffs, omega, n_steps, crossings, per_step))
 
     out = jax.lax.cond(jnp.any(valid), switched, smooth)
     return jnp.where(overflow, jnp.nan, out)
 
 
-def _switch_intervals(vm, hb, coeffs, omega, n_steps, crossings):
-    """The period cut at every half-step node and at every switch crossing, in time order.
+def _switch_intervals(vm, hb, coeffs, omega, n_steps, crossings, per_step: int = 2):
+    """The period cut at every grid node and at every switch crossing, in time order.
 
-    The ``2 n_steps`` half-steps of width ``h/2`` (``h = T / n_steps``) merged with the crossing
-    times of `_all_switch_crossings` (all of them, also two in one step, as at grazing),
-    padded at ``T``: ``2 n_steps + cap`` intervals with ``cap = _crossing_cap(n_steps)``.
+    The ``per_step · n_steps`` intervals of width ``h / per_step`` (``h = T / n_steps``; half-steps
+    by default) merged with the crossing times of `_all_switch_crossings` (all of them, also
+    two in one step, as at grazing), padded at ``T``: ``per_step · n_steps + cap`` intervals
+    with ``cap = _crossing_cap(n_steps)``.
     `crossings`: the result of `_all_switch_crossings`. Returns ``(start, width, standard,
-    (a, b))``: `standard` where both ends are grid nodes (width exactly ``h/2``); ``(a, b)`` the
+    (a, b))``: `standard` where both ends are grid nodes (width exactly ``h / per_step``); ``(a, b)`` the
     rank-one saltation ``I + a bᵀ`` at each interval's end (zero where the end is not a
     crossing, and at kinks).
     """
@@ -453,12 +486,12 @@ def _switch_intervals(vm, hb, coeffs, omega, n_steps, crossings):
     h = period / n_steps
     cap = _crossing_cap(n_steps)
     tc, k, valid, g0 = (x[:cap] for x in crossings[:4])
-    ngrid = 2 * n_steps + 1
-    nodes = jnp.concatenate([jnp.arange(ngrid) * (0.5 * h), jnp.where(valid, tc, period)])
+    ngrid = per_step * n_steps + 1
+    nodes = jnp.concatenate([jnp.arange(ngrid) * (h / per_step), jnp.where(valid, tc, period)])
     order = jnp.argsort(nodes, stable=True)  # a grid node before a crossing at the same time
     t, on_grid = nodes[order], order < ngrid
     standard = on_grid[:-1] & on_grid[1:]
-    width = jnp.where(standard, 0.5 * h, t[1:] - t[:-1])
+    width = jnp.where(standard, h / per_step, t[1:] - t[:-1])
     ends = jnp.argsort(order)[ngrid:] - 1  # the interval that ends at each crossing
     return t[:-1], width, standard, _saltations(vm, hb, coeffs, omega, (tc, k, valid, g0), ends, ngrid - 1 + cap)
 
@@ -696,9 +729,9 @@ def _piecewise_constant_monodromy(vm, hb, coeffs, omega, n_steps, crossings=None
 def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_steps: int):
     """Monodromy matrix ``(2 ndof, 2 ndof)`` over the period ``2πν/Ω`` of the solution `coeffs`.
 
-    For a system without switch functions: `n_steps` fourth-order steps. With switch
-    functions (kinks and jumps of the vector field, e.g. contact and side changes): the
-    ``2 n_steps`` half-steps are cut at every switch crossing of the period (located by Newton
+    For a system without switch functions: `n_steps` steps. With switch functions (kinks and
+    jumps of the vector field, e.g. contact and side changes): the ``2 n_steps`` half-steps
+    (the `n_steps` steps on the structured path) are cut at every switch crossing of the period (located by Newton
     on the harmonic solution, also two crossings in one step, as at grazing), each piece is a
     step of a smooth field, and the saltation matrix ``S = I + (f⁺ - f⁻) ∇gᵀ / (∇g · f⁻)`` is
     applied at each crossing; it is the identity at kinks, where the field is continuous. A
@@ -710,9 +743,10 @@ def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_step
     rotor with a constant-stiffness mesh and backlash, a linear system) are propagated exactly,
     one matrix exponential per interval between crossings (`_piecewise_constant_monodromy`).
     Other systems with a `structure()` (linear part plus a few reduced coordinates) are propagated
-    by exponential collocation in the eigenbasis of the constant part (`_structured_monodromy`,
-    with the structure's stored spectrum on a frozen system); others by dense
-    fourth-order Magnus steps ``exp(h/2 (A1 + A2) - √3 h²/12 [A1, A2])``.
+    by exponential collocation in the eigenbasis of the constant part, three Gauss stages on
+    each of the `n_steps` steps (`_structured_monodromy`, with the structure's stored spectrum on
+    a frozen system); others by dense fourth-order Magnus steps
+    ``exp(h/2 (A1 + A2) - √3 h²/12 [A1, A2])`` on the half-steps.
     """
     vm = system.variational_model()
     if vm.jacobian_piecewise_constant():
