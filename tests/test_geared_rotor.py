@@ -432,3 +432,30 @@ def test_switch_functions_vanish_where_the_mesh_force_kinks(name, request):
             slope = np.linalg.norm(f(s + 2 * eps) - f(s + eps)) / eps
             assert kink > 0.1 * slope * eps, (j, t, kink, slope * eps)
             assert away < 1e-6 * slope * eps, (j, t, away, slope * eps)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("hz, crossings, tol", [(22.0, 0, 1e-10), (24.5, 2, 5e-6)])
+def test_structured_floquet_against_the_exact_piecewise_path(light, hz, crossings, tol):
+    """The light rotor's mesh has constant coefficients, so its exact piecewise-constant
+    monodromy checks the structured collocation that the time-varying presets use, at the
+    default 64 steps and the lowest resonance (about 6 radians of the 1.5-1.6 kHz modes per step):
+    every multiplier, without contact loss and with it (24.5 Hz, unstable: |μ| 1.095). Before
+    the mesh damping joined the exact linear part and the stages became three, the errors
+    were 2.4e-5 and 3.8e-5."""
+    from hypoidjax._solvers import floquet as F
+
+    cond = hj.CondensedHarmonicBalance(8)
+    w = light.hz_to_omega(hz)
+    sol = hj.solve_hbm(light, w, cond)
+    assert bool(sol.converged)
+    fz = light.frozen()
+    vm = fz.variational_model()
+    assert int(jnp.sum(F._all_switch_crossings(vm, HB, sol.coeffs, w, 64)[2])) == crossings
+
+    def multipliers(method):
+        return np.asarray(F.system_multipliers(fz, method(vm, HB, sol.coeffs, w, 64)))
+
+    exact, coll = multipliers(F._piecewise_constant_monodromy), multipliers(F._structured_monodromy)
+    err = max(np.abs(coll[:, None] - exact[None]).min(1).max(), np.abs(exact[:, None] - coll[None]).min(1).max())
+    assert err < tol, err

@@ -245,10 +245,14 @@ def _low_rank(vm) -> _LowRank:
 
 _GAUSS = (0.5 - math.sqrt(3.0) / 6.0, 0.5 + math.sqrt(3.0) / 6.0)
 
-#: Collocation stages of the structured monodromy on each full step. On the coupled driveline
-#: (36 DOF, 50-500 Hz, 64 steps) the worst multiplier error against 1024 steps is 5.0e-9 with
-#: three stages on the 64 steps, 8.9e-9 with two on the 128 half-steps, and the monodromy
-#: takes 0.79-0.84x the time (the branch's Floquet, 308 points, 0.40 -> 0.36 s).
+#: Collocation stages of the structured monodromy on each interval: the steps of a period
+#: without crossings, the half-steps of one with crossings. Three against two (on the
+#: half-steps throughout, as before): the coupled driveline (36 DOF, 50-500 Hz, 64 steps, no
+#: contact loss) errs by 5.0e-9 at worst against 1024 steps instead of 8.9e-9, its monodromy
+#: in 0.79-0.84x the time (branch Floquet, 308 points, 0.40 -> 0.36 s); the light Table 5.1
+#: rotor, whose exact piecewise-constant path checks it, by 1.2e-5 instead of 4.9e-4 at its
+#: impacting 23 Hz resonance (8e-10 instead of 8e-7 at 94 Hz); the heavy rotor's branch (700
+#: points, a third impacting) takes about 5 % longer.
 STRUCTURED_STAGES = 3
 
 
@@ -339,13 +343,15 @@ def _collocation_factors(vm, spec: _LowRank, hb, coeffs, omega, t0, h, weights=N
 def _structured_monodromy(vm, hb, coeffs, omega, n_steps, stages: int = STRUCTURED_STAGES):
     """`monodromy` for a system with a `structure()`: exponential collocation in A₀'s eigenbasis.
 
-    The `n_steps` steps of the period (not half-steps), cut at every switch crossing with its
-    saltation as on the general path (`_switch_intervals`); each propagator is
-    ``diag(e^{λh}) + L R`` of rank ``stages · ma`` (``ma`` = reduced coordinates + rigid modes)
-    and the monodromy is accumulated by low-rank updates, ``O(n² ma)`` per interval instead of
-    the ``O(n³)`` exponentials and products of dense ``2n x 2n`` matrices. Three stages on the
-    full steps (order 6 for a smooth field; lower where the linear part is many radians per
-    step) are as accurate as two on the half-steps, with 3/4 of the stages (see
+    A period that crosses no switch is the `n_steps` steps; a period with crossings is the
+    ``2 n_steps`` half-steps cut at the crossings, with their saltations, as on the general
+    path (`_switch_intervals`). Each propagator is ``diag(e^{λh}) + L R`` of rank
+    ``stages · ma`` (``ma`` = reduced coordinates + rigid modes) and the monodromy is
+    accumulated by low-rank updates, ``O(n² ma)`` per interval instead of the ``O(n³)``
+    exponentials and products of dense ``2n x 2n`` matrices. Three stages: order 6 for a smooth
+    field, and where the collocated Jacobian is large (contact lost: the mesh's reference
+    stiffness taken out again) over many radians of the linear part per step (the rotor's mesh
+    mode at a 23 Hz mesh frequency), the half-steps are what keeps the error small (see
     `STRUCTURED_STAGES`).
     """
     spec = _low_rank(vm)
@@ -357,8 +363,10 @@ def _structured_monodromy(vm, hb, coeffs, omega, n_steps, stages: int = STRUCTUR
         return _accumulate(spec, _collocation_factors(vm, spec, hb, coeffs, omega, t0, width, weights))
 
     def propagate(start, width, standard, saltation):
-        few = 0 if saltation is None else 2 * _crossing_cap(n_steps)  # intervals not of width h
-        weights = _interval_weights(spec.lam, width, standard, h, few, stages)
+        if saltation is None:  # the full steps
+            weights = _interval_weights(spec.lam, width, standard, h, 0, stages)
+        else:  # the half-steps; intervals not of width h/2 get their own weights
+            weights = _interval_weights(spec.lam, width, standard, 0.5 * h, 2 * _crossing_cap(n_steps), stages)
         factors = _collocation_factors(vm, spec, hb, coeffs, omega, start, width, weights)
         if saltation is not None:
             a, b = saltation
@@ -368,7 +376,7 @@ def _structured_monodromy(vm, hb, coeffs, omega, n_steps, stages: int = STRUCTUR
         # Two intervals per scan step: half the sequential steps.
         return _accumulate(spec, _two_by_two(spec, factors))
 
-    return _stepped(vm, hb, coeffs, omega, n_steps, propagate, per_step=1)
+    return _stepped(vm, hb, coeffs, omega, n_steps, propagate, smooth_per_step=1)
 
 
 def _accumulate(spec: _LowRank, factors):
@@ -445,13 +453,13 @@ def _crossing_cap(n_steps: int) -> int:
     return min(n_steps, max(8, n_steps // 2))
 
 
-def _stepped(vm, hb, coeffs, omega, n_steps, propagate, per_step: int = 2):
+def _stepped(vm, hb, coeffs, omega, n_steps, propagate, smooth_per_step: int = 2):
     """`propagate(start, width, standard, saltation)` over the intervals of one period.
 
     A period without a switch crossing (say a rotor that never loses contact) is the
-    ``per_step · n_steps`` equal intervals alone (half-steps by default), with `saltation`
-    None; a period with crossings is cut at them too, with `saltation` ``(a, b)``
-    (`_switch_intervals`). An XLA conditional: one branch
+    ``smooth_per_step · n_steps`` equal intervals alone (half-steps by default), with
+    `saltation` None; a period with crossings is the ``2 n_steps`` half-steps cut at the
+    crossings too, with `saltation` ``(a, b)`` (`_switch_intervals`). An XLA conditional: one branch
     runs. NaN where the period has more crossings than `_crossing_cap` (not resolved).
     """
     crossings = _all_switch_crossings(vm, hb, coeffs, omega, n_steps)
@@ -460,25 +468,24 @@ def _stepped(vm, hb, coeffs, omega, n_steps, propagate, per_step: int = 2):
     overflow = overflow | (jnp.sum(valid) > _crossing_cap(n_steps))
 
     def smooth():
-        n2 = per_step * n_steps
-        return propagate(jnp.arange(n2) * (h / per_step), jnp.full(n2, h / per_step), jnp.ones(n2, bool), None)
+        n2, w = smooth_per_step * n_steps, h / smooth_per_step
+        return propagate(jnp.arange(n2) * w, jnp.full(n2, w), jnp.ones(n2, bool), None)
 
     def switched():
-        return propagate(*_switch_intervals(vm, hb, coeffs, omega, n_steps, crossings, per_step))
+        return propagate(*_switch_intervals(vm, hb, coeffs, omega, n_steps, crossings))
 
     out = jax.lax.cond(jnp.any(valid), switched, smooth)
     return jnp.where(overflow, jnp.nan, out)
 
 
-def _switch_intervals(vm, hb, coeffs, omega, n_steps, crossings, per_step: int = 2):
-    """The period cut at every grid node and at every switch crossing, in time order.
+def _switch_intervals(vm, hb, coeffs, omega, n_steps, crossings):
+    """The period cut at every half-step node and at every switch crossing, in time order.
 
-    The ``per_step · n_steps`` intervals of width ``h / per_step`` (``h = T / n_steps``; half-steps
-    by default) merged with the crossing times of `_all_switch_crossings` (all of them, also
-    two in one step, as at grazing), padded at ``T``: ``per_step · n_steps + cap`` intervals
-    with ``cap = _crossing_cap(n_steps)``.
+    The ``2 n_steps`` half-steps of width ``h/2`` (``h = T / n_steps``) merged with the crossing
+    times of `_all_switch_crossings` (all of them, also two in one step, as at grazing),
+    padded at ``T``: ``2 n_steps + cap`` intervals with ``cap = _crossing_cap(n_steps)``.
     `crossings`: the result of `_all_switch_crossings`. Returns ``(start, width, standard,
-    (a, b))``: `standard` where both ends are grid nodes (width exactly ``h / per_step``); ``(a, b)`` the
+    (a, b))``: `standard` where both ends are grid nodes (width exactly ``h/2``); ``(a, b)`` the
     rank-one saltation ``I + a bᵀ`` at each interval's end (zero where the end is not a
     crossing, and at kinks).
     """
@@ -486,12 +493,12 @@ def _switch_intervals(vm, hb, coeffs, omega, n_steps, crossings, per_step: int =
     h = period / n_steps
     cap = _crossing_cap(n_steps)
     tc, k, valid, g0 = (x[:cap] for x in crossings[:4])
-    ngrid = per_step * n_steps + 1
-    nodes = jnp.concatenate([jnp.arange(ngrid) * (h / per_step), jnp.where(valid, tc, period)])
+    ngrid = 2 * n_steps + 1
+    nodes = jnp.concatenate([jnp.arange(ngrid) * (0.5 * h), jnp.where(valid, tc, period)])
     order = jnp.argsort(nodes, stable=True)  # a grid node before a crossing at the same time
     t, on_grid = nodes[order], order < ngrid
     standard = on_grid[:-1] & on_grid[1:]
-    width = jnp.where(standard, h / per_step, t[1:] - t[:-1])
+    width = jnp.where(standard, 0.5 * h, t[1:] - t[:-1])
     ends = jnp.argsort(order)[ngrid:] - 1  # the interval that ends at each crossing
     return t[:-1], width, standard, _saltations(vm, hb, coeffs, omega, (tc, k, valid, g0), ends, ngrid - 1 + cap)
 
@@ -731,9 +738,9 @@ def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_step
 
     For a system without switch functions: `n_steps` steps. With switch functions (kinks and
     jumps of the vector field, e.g. contact and side changes): the ``2 n_steps`` half-steps
-    (the `n_steps` steps on the structured path) are cut at every switch crossing of the period (located by Newton
-    on the harmonic solution, also two crossings in one step, as at grazing), each piece is a
-    step of a smooth field, and the saltation matrix ``S = I + (f⁺ - f⁻) ∇gᵀ / (∇g · f⁻)`` is
+    are cut at every switch crossing of the period (located by Newton on the harmonic
+    solution, also two crossings in one step, as at grazing), each piece is a step of a
+    smooth field, and the saltation matrix ``S = I + (f⁺ - f⁻) ∇gᵀ / (∇g · f⁻)`` is
     applied at each crossing; it is the identity at kinks, where the field is continuous. A
     period with more than ``max(8, n_steps / 2)`` crossings is not resolved: NaN. The
     variational equation is that of ``system.variational_model()`` (the sharp-switch model
@@ -744,9 +751,9 @@ def monodromy(system: AbstractSystem, hb: HarmonicBalance, coeffs, omega, n_step
     one matrix exponential per interval between crossings (`_piecewise_constant_monodromy`).
     Other systems with a `structure()` (linear part plus a few reduced coordinates) are propagated
     by exponential collocation in the eigenbasis of the constant part, three Gauss stages on
-    each of the `n_steps` steps (`_structured_monodromy`, with the structure's stored spectrum on
-    a frozen system); others by dense fourth-order Magnus steps
-    ``exp(h/2 (A1 + A2) - √3 h²/12 [A1, A2])`` on the half-steps.
+    each interval, a period without crossings in its `n_steps` steps (`_structured_monodromy`,
+    with the structure's stored spectrum on a frozen system); others by dense fourth-order
+    Magnus steps ``exp(h/2 (A1 + A2) - √3 h²/12 [A1, A2])``.
     """
     vm = system.variational_model()
     if vm.jacobian_piecewise_constant():
