@@ -252,7 +252,7 @@ _GAUSS = (0.5 - math.sqrt(3.0) / 6.0, 0.5 + math.sqrt(3.0) / 6.0)
 #: in 0.79-0.84x the time (branch Floquet, 308 points, 0.40 -> 0.36 s); the light Table 5.1
 #: rotor, whose exact piecewise-constant path checks it, by 1.2e-5 instead of 4.9e-4 at its
 #: impacting 23 Hz resonance (8e-10 instead of 8e-7 at 94 Hz); the heavy rotor's branch (700
-#: points, a third impacting) takes about 5 % longer.
+#: points) took 0.535-0.611 s warm against 0.501-0.525 s (two alternating process pairs).
 STRUCTURED_STAGES = 3
 
 
@@ -267,19 +267,23 @@ def _lagrange_coefficients(nodes: np.ndarray) -> np.ndarray:
 
 
 def _phi_functions(w, count: int):
-    """``φ_k(w) = Σᵢ wⁱ/(i + k)!`` for ``k = 1..count`` (any shape): the Taylor series for
-    ``|w| < 1`` (20 terms: below 10⁻¹⁷), else ``φ_{k+1} = (φ_k - 1/k!)/w`` from ``φ₀ = eʷ``
-    (its cancellation is worst at ``|w| = 1``; the tests check the weights to 1e-13 there)."""
+    """``φ_k(w) = Σᵢ wⁱ/(i + k)!`` for ``k = 1..count`` (any shape). For ``|w| < 1`` the
+    Taylor series of ``φ_count`` (20 terms: below 10⁻¹⁷) and ``φ_k = 1/k! + w φ_{k+1}`` down
+    from it; else ``φ_{k+1} = (φ_k - 1/k!)/w`` up from ``φ₀ = eʷ`` (its cancellation is worst
+    at ``|w| = 1``; the tests check the weights to 1e-13 there)."""
     small = jnp.abs(w) < 1.0
-    ws = jnp.where(small, 2.0, w)  # the recurrence's branch, never 0 or near it
-    phi, rec = [], jnp.exp(ws)
+    ws = jnp.where(small, 2.0, w)  # the upward branch, never 0 or near it
+    up, rec = [], jnp.exp(ws)
     for k in range(count):
         rec = (rec - 1.0 / math.factorial(k)) / ws
-        t = jnp.zeros_like(w)
-        for i in range(19, -1, -1):
-            t = 1.0 / math.factorial(i + k + 1) + w * t
-        phi.append(jnp.where(small, t, rec))
-    return phi
+        up.append(rec)
+    t = jnp.zeros_like(w)
+    for i in range(19, -1, -1):
+        t = 1.0 / math.factorial(i + count) + w * t
+    down = [t]
+    for k in range(count - 1, 0, -1):
+        down.insert(0, 1.0 / math.factorial(k) + w * down[0])
+    return [jnp.where(small, d, u) for d, u in zip(down, up)]
 
 
 def _stage_weights(z, stages: int = 2):
