@@ -30,6 +30,18 @@ def two_dof_linear():
     return hj.LinearSystem(m, c, k, [1.0, 0.0], [0.0, 0.5], [0.2, 0.0])
 
 
+def matched_distance(a, b) -> float:
+    """Largest distance between the eigenvalues `a` and `b` paired one to one (greedy, nearest first)."""
+    a, b = list(np.asarray(a)), list(np.asarray(b))
+    worst = 0.0
+    while a:
+        d = np.abs(np.asarray(a)[:, None] - np.asarray(b)[None, :])
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        worst = max(worst, float(d[i, j]))
+        a.pop(i), b.pop(j)
+    return worst
+
+
 #: Elementwise operations that cost far more than an add or a multiply.
 _EXPENSIVE = {"exponential", "sine", "cosine", "divide", "log", "power", "sqrt", "rsqrt", "tanh", "atan2", "tan"}
 _HLO_LINE = re.compile(r"^\s*(?:ROOT )?%([\w.\-]+) = \w+\[([0-9,]*)\]\S* ([\w\-]+)\((.*?)\)(.*)$")

@@ -336,7 +336,7 @@ def test_defective_state_matrix_is_refused():
 
 
 def test_structured_monodromy_computes_its_weights_once(hbs):
-    """The collocation weights of the standard half-step are computed once per period, not
+    """The collocation weights of the standard interval are computed once per period, not
     once per interval: no fusion of the compiled monodromy broadcasts a computed exponential
     over the intervals (the driveline's monodromy took 4.0 ms so, 0.88 ms without; the check
     finds the broadcast in the program compiled without `_computed_once`)."""

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import matched_distance
 
 import hypoidjax as hj
 from hypoidjax._components.housing import couple_direct, table_6_2_matrices
@@ -288,18 +289,6 @@ def test_floquet_matches_flow_monodromy(rotor):
     assert bool(fl.stable)
 
 
-def _matched_error(a, b):
-    """Largest distance between the multipliers `a` and `b` paired one to one (greedy, nearest first)."""
-    a, b = list(np.asarray(a)), list(np.asarray(b))
-    worst = 0.0
-    while a:
-        d = np.abs(np.asarray(a)[:, None] - np.asarray(b)[None, :])
-        i, j = np.unravel_index(np.argmin(d), d.shape)
-        worst = max(worst, float(d[i, j]))
-        a.pop(i), b.pop(j)
-    return worst
-
-
 def test_default_floquet_steps_resolve_every_multiplier(rotor):
     """The bare Table 6.1 rotor at 60 Hz mesh frequency (long period, the mesh mode many
     radians per step): every multiplier of the default-step structured monodromy against the
@@ -316,5 +305,5 @@ def test_default_floquet_steps_resolve_every_multiplier(rotor):
     fine = floquet(rotor, aft, sol.coeffs, w, n_steps=1024).multipliers
     _, q, v, _ = aft.states(sol.coeffs, w)
     flow = system_multipliers(rotor, hj.flow_monodromy(rotor, jnp.concatenate([q[0], v[0]]), w))
-    assert _matched_error(mu, fine) < 1e-7
-    assert _matched_error(mu, flow) < 1e-6
+    assert matched_distance(mu, fine) < 1e-7
+    assert matched_distance(mu, flow) < 1e-6

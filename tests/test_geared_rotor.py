@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
+from helpers import matched_distance
 
 import hypoidjax as hj
 from hypoidjax._components.bearing import kxx_over_angle, table_bearing
@@ -456,6 +457,5 @@ def test_structured_floquet_against_the_exact_piecewise_path(light, hz, crossing
     def multipliers(method):
         return np.asarray(F.system_multipliers(fz, method(vm, HB, sol.coeffs, w, 64)))
 
-    exact, coll = multipliers(F._piecewise_constant_monodromy), multipliers(F._structured_monodromy)
-    err = max(np.abs(coll[:, None] - exact[None]).min(1).max(), np.abs(exact[:, None] - coll[None]).min(1).max())
+    err = matched_distance(multipliers(F._structured_monodromy), multipliers(F._piecewise_constant_monodromy))
     assert err < tol, err

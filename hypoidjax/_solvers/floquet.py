@@ -257,7 +257,9 @@ STRUCTURED_STAGES = 3
 
 
 def _gauss_nodes(stages: int) -> np.ndarray:
-    """The `stages` Gauss-Legendre nodes on ``[0, 1]``."""
+    """The `stages` Gauss-Legendre nodes on ``[0, 1]`` (`_GAUSS` for two, as the Magnus steps use)."""
+    if stages == 2:
+        return np.asarray(_GAUSS)
     return 0.5 * (np.polynomial.legendre.leggauss(stages)[0] + 1.0)
 
 
@@ -267,13 +269,14 @@ def _lagrange_coefficients(nodes: np.ndarray) -> np.ndarray:
 
 
 def _phi_functions(w, count: int):
-    """``φ_k(w) = Σᵢ wⁱ/(i + k)!`` for ``k = 1..count`` (any shape). For ``|w| < 1`` the
-    Taylor series of ``φ_count`` (20 terms: below 10⁻¹⁷) and ``φ_k = 1/k! + w φ_{k+1}`` down
-    from it; else ``φ_{k+1} = (φ_k - 1/k!)/w`` up from ``φ₀ = eʷ`` (its cancellation is worst
-    at ``|w| = 1``; the tests check the weights to 1e-13 there)."""
+    """``φ_k(w) = Σᵢ wⁱ/(i + k)!`` for ``k = 0..count`` (any shape; ``φ₀ = eʷ``). For ``|w| < 1``
+    the Taylor series of ``φ_count`` (20 terms: below 10⁻¹⁷) and ``φ_k = 1/k! + w φ_{k+1}`` down
+    from it; else ``φ_{k+1} = (φ_k - 1/k!)/w`` up from ``eʷ`` (its cancellation is worst at
+    ``|w| = 1``; the tests check the weights to 1e-13 there)."""
     small = jnp.abs(w) < 1.0
-    ws = jnp.where(small, 2.0, w)  # the upward branch, never 0 or near it
-    up, rec = [], jnp.exp(ws)
+    ws = jnp.where(small, 2.0, w)  # the upward branch's divisor, never 0 or near it
+    e = jnp.exp(w)
+    up, rec = [], e
     for k in range(count):
         rec = (rec - 1.0 / math.factorial(k)) / ws
         up.append(rec)
@@ -283,7 +286,7 @@ def _phi_functions(w, count: int):
     down = [t]
     for k in range(count - 1, 0, -1):
         down.insert(0, 1.0 / math.factorial(k) + w * down[0])
-    return [jnp.where(small, d, u) for d, u in zip(down, up)]
+    return [e] + [jnp.where(small, d, u) for d, u in zip(down, up)]
 
 
 def _stage_weights(z, stages: int = 2):
@@ -293,16 +296,17 @@ def _stage_weights(z, stages: int = 2):
     Lagrange polynomials ``ℓ_j`` through the `stages` Gauss nodes ``c_i``, from
     ``∫₀^c e^{z(c-σ)} σᵐ dσ = m! c^{m+1} φ_{m+1}(cz)``. Two stages: order 4; three: order 6.
     """
-    nodes = _gauss_nodes(stages) if stages != 2 else np.asarray(_GAUSS)
+    nodes = _gauss_nodes(stages)
     p = _lagrange_coefficients(nodes)
 
-    def integrals(c):  # ∫₀^c e^{z(c-σ)} ℓ_j(σ) dσ for every j
+    def at(c):  # (e^{cz}, ∫₀^c e^{z(c-σ)} ℓ_j(σ) dσ for every j)
         phi = _phi_functions(c * z, stages)
-        mono = [math.factorial(m) * c ** (m + 1) * phi[m] for m in range(stages)]
-        return tuple(sum(p[j, m] * mono[m] for m in range(stages)) for j in range(stages))
+        mono = [math.factorial(m) * c ** (m + 1) * phi[m + 1] for m in range(stages)]
+        return phi[0], tuple(sum(p[j, m] * mono[m] for m in range(stages)) for j in range(stages))
 
-    ec = tuple(jnp.exp(c * z) for c in nodes)
-    return jnp.exp(z), ec, tuple(integrals(c) for c in nodes), integrals(1.0)
+    ec, a = zip(*(at(c) for c in nodes))
+    e, b = at(1.0)
+    return e, ec, a, b
 
 
 def _reduced_jacobians(vm, spec: _LowRank, t, q, v, omega):
@@ -327,8 +331,8 @@ def _collocation_factors(vm, spec: _LowRank, hb, coeffs, omega, t0, h, weights=N
     ``R (k, s ma, 2n)``.
     """
     ez, ec, a, bw = _stage_weights(h[:, None] * spec.lam[None, :], stages) if weights is None else weights
-    ns = len(ec)
-    nodes = _gauss_nodes(ns) if ns != 2 else np.asarray(_GAUSS)
+    nodes = _gauss_nodes(len(ec))
+    ns = len(nodes)
     tn = t0[:, None] + h[:, None] * jnp.asarray(nodes)[None, :]  # (k, s)
     q, v = _state(hb, coeffs, omega, tn.ravel())
     jr = _reduced_jacobians(vm, spec, tn.ravel(), q, v, omega)
@@ -367,10 +371,9 @@ def _structured_monodromy(vm, hb, coeffs, omega, n_steps, stages: int = STRUCTUR
         return _accumulate(spec, _collocation_factors(vm, spec, hb, coeffs, omega, t0, width, weights))
 
     def propagate(start, width, standard, saltation):
-        if saltation is None:  # the full steps
-            weights = _interval_weights(spec.lam, width, standard, h, 0, stages)
-        else:  # the half-steps; intervals not of width h/2 get their own weights
-            weights = _interval_weights(spec.lam, width, standard, 0.5 * h, 2 * _crossing_cap(n_steps), stages)
+        # the full steps, or the half-steps with the intervals cut at crossings (their own weights)
+        step, few = (h, 0) if saltation is None else (0.5 * h, 2 * _crossing_cap(n_steps))
+        weights = _interval_weights(spec.lam, width, standard, step, few, stages)
         factors = _collocation_factors(vm, spec, hb, coeffs, omega, start, width, weights)
         if saltation is not None:
             a, b = saltation
