@@ -58,6 +58,7 @@ class BifurcationPoint(eqx.Module):
     - `test`: the test function's value (≈ 0); `converged`: the corrector converged and the
       bracket closed to `omega_tol`.
 
+    The points a branch records (`Branch.bifurcations()`, `Branch.peak()`) hold NumPy arrays.
     Unpacks as ``(index, kind, omega)``, the per-point label form of earlier versions.
     """
 
@@ -129,46 +130,41 @@ def branch_tests(multipliers, domega_ds) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- corrector
-def tangent(jx, jw, t_prev):
-    """Unit null vector of ``[∂R/∂X, ∂R/∂Ω]`` bordered by (and oriented along) `t_prev`."""
-    a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), t_prev[None, :]], axis=0)
-    rhs = jnp.zeros(a.shape[0]).at[-1].set(1.0)
-    t = jnp.linalg.solve(a, rhs)
-    return t / jnp.linalg.norm(t)
-
-
 def bordered_newton(system, hb, shape, u_pred, border, tol, max_steps):
     """Newton on ``R(u) = 0, border · (u - u_pred) = 0`` with the structured AFT Jacobian.
 
-    Returns ``(u, iterations, converged, ∂R/∂X, ∂R/∂Ω)`` with the Jacobian at the returned `u`
-    (for the tangent); converged means the residual max-norm there is below `tol` and `u` is
-    finite. Each pass linearises at the current point and stops when the residual or the last
-    update is negligible (one traced linearisation keeps the compile small).
+    Returns ``(u, iterations, converged, tangent)``: converged means the residual max-norm at
+    `u` is below `tol` and `u` is finite; `tangent` is the unit null vector of
+    ``[∂R/∂X, ∂R/∂Ω]`` at `u`, oriented along `border` (``border · tangent > 0``). Each pass
+    linearises at the current point and stops when the residual or the last update is
+    negligible (one traced linearisation keeps the compile small). A pass solves the bordered
+    system for the Newton update and for the tangent with one factorisation: the last pass's
+    tangent is the one at `u` (a factorisation per step fewer than a separate solve for it).
     """
     n = int(np.prod(shape))
+    e_last = jnp.zeros(n + 1).at[-1].set(1.0)
 
     def cond(c):
         return (c[1] <= max_steps) & ~c[2]
 
     def body(c):
         u, k, _, _, small_du = c
-        lin = hb.linearise(system, u[:-1].reshape(shape), u[-1])
-        r, jx, jw = lin
+        r, jx, jw = hb.linearise(system, u[:-1].reshape(shape), u[-1])
         done = small_du | (jnp.max(jnp.abs(r)) < 0.01 * tol) | (k == max_steps)
         a = jnp.concatenate([jnp.concatenate([jx, jw[:, None]], axis=1), border[None, :]], axis=0)
         g = jnp.concatenate([r, jnp.dot(border, u - u_pred)[None]])
-        du = -jnp.linalg.solve(a, g)
+        sol = jnp.linalg.solve(a, jnp.stack([g, e_last], axis=1))
+        du = -sol[:, 0]
         u_next = jnp.where(done, u, u + du)
         small = jnp.max(jnp.abs(du)) < 1e-9 * (1 + jnp.max(jnp.abs(u + du)))
         # After a negligible update one more pass evaluates the residual and Jacobian there.
-        return u_next, k + 1, done, (lin, u), small
+        return u_next, k + 1, done, (r, sol[:, 1], u), small
 
-    zeros = (jnp.zeros(n), jnp.zeros((n, n)), jnp.zeros(n))
-    init = (u_pred, jnp.asarray(0), jnp.asarray(False), (zeros, u_pred), jnp.asarray(False))
-    _, k, _, ((r, jx, jw), u), _ = jax.lax.while_loop(cond, body, init)
+    init = (u_pred, jnp.asarray(0), jnp.asarray(False), (jnp.zeros(n), e_last, u_pred), jnp.asarray(False))
+    _, k, _, (r, t, u), _ = jax.lax.while_loop(cond, body, init)
     rnorm = jnp.max(jnp.abs(r))
     ok = jnp.isfinite(rnorm) & (rnorm < tol) & jnp.all(jnp.isfinite(u))
-    return u, jnp.maximum(k - 1, 0), ok, jx, jw
+    return u, jnp.maximum(k - 1, 0), ok, t / jnp.linalg.norm(t)
 
 
 def point_multipliers(system, hb, u, shape, floquet_steps: int):
@@ -314,8 +310,8 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         dt = jnp.dot(d, t_near)
         along = jnp.where(dt > 0.5, t_near / jnp.where(dt > 0.5, dt, 1.0), d)
         u_pred = near + (s - s_near) * along
-        u, _, ok, jx, jw = bordered_newton(system, hb, shape, u_pred, d, opts.tol, opts.newton_steps)
-        return u, tangent(jx, jw, d), ok
+        u, _, ok, t = bordered_newton(system, hb, shape, u_pred, d, opts.tol, opts.newton_steps)
+        return u, t, ok
 
     def rms_slope(u, t):  # only the peak's test (the full coefficients' derivative: not free)
         return jax.jvp(lambda uu: _rms(system, hb, uu, shape, opts.dof), (u,), (t,))[1]
@@ -488,14 +484,13 @@ def _locate_points(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: Brack
     are known with test values 0 is padding: its loop stops before the first iteration, and
     a padding slot with both ends at one point gets zero fields (no coefficients computed).
 
-    **Returns:** ``(fields, iterations)``: a list of each slot's `point_fields` (the program
-    splits them: separate buffers cost nothing to return, while slicing the stacked ones or
-    moving them back to the device cost about 0.1 ms per array on this CPU) and the
-    iterations ``(batch,)``.
+    **Returns:** ``(fields, iterations)``: the slots' `point_fields` stacked (a leading batch
+    axis on every array) and the iterations ``(batch,)``. The caller splits them on the host
+    (NumPy views of one transfer per field, 0.2 ms for a batch): splitting them in the program
+    instead (416 slices, one output buffer each) took 0.8 s of its 2.6 s compile.
     """
     system = system.frozen()
-    fields, k = jax.lax.map(lambda a: _locate_point(system, hb, *a), (u_a, u_b, kind, opts, ends))
-    return [jax.tree_util.tree_map(lambda x: x[j], fields) for j in range(u_a.shape[0])], k
+    return jax.lax.map(lambda a: _locate_point(system, hb, *a), (u_a, u_b, kind, opts, ends))
 
 
 def locate_options(

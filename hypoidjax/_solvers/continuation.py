@@ -47,7 +47,6 @@ from .bifurcation import (
     locate_options,
     n_multipliers,
     point_fields,
-    tangent,
     unknown_ends,
 )
 from .floquet import _in_chunks, branch_multipliers, default_floquet_steps
@@ -346,8 +345,9 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
         u_pred = u + h_use * tau
         border = jnp.where(final, e_omega, tau)
         max_newton = jnp.where(first, jnp.maximum(30, opts.newton_steps), opts.newton_steps)
-        u_new, iters, converged, jx, jw = bordered_newton(system, hb, shape, u_pred, border, opts.tol, max_newton)
-        tau_new = tangent(jx, jw, tau)
+        u_new, iters, converged, t_new = bordered_newton(system, hb, shape, u_pred, border, opts.tol, max_newton)
+        # Oriented along the previous tangent (the final step's border is e_Ω, not τ).
+        tau_new = jnp.where(jnp.dot(t_new, tau) < 0, -t_new, t_new)
         cos_turn = jnp.dot(tau_new, tau)
         dx = jnp.linalg.norm(u_new[:-1] - u[:-1])
         rel_change = dx / jnp.maximum(jnp.maximum(jnp.linalg.norm(u[:-1]), jnp.linalg.norm(u_new[:-1])), 1e-12)
@@ -475,10 +475,11 @@ def _statistics(hb, n, bufs, result, opts: _Options) -> Branch:
 
 
 def _point_record(hb, kind, index, u, mu, g, ok, coeffs, dof) -> BifurcationPoint:
-    """The record of branch point ``u = [x, Ω]`` whose DOFs' coefficients are `coeffs` (host arrays)."""
+    """The record of branch point ``u = [x, Ω]`` whose DOFs' coefficients are `coeffs`, in NumPy
+    arrays like the located points'."""
     u, coeffs = np.asarray(u), np.asarray(coeffs)
     host = point_fields(hb, u, np.asarray(mu), np.asarray(g, float), np.asarray(bool(ok)), coeffs, dof, xp=np)
-    return BifurcationPoint(kind=kind, index=int(index), **jax.device_put(host))
+    return BifurcationPoint(kind=kind, index=int(index), **{f: np.asarray(x) for f, x in host.items()})
 
 
 #: Sign changes of the Neimark-Sacker test smaller than this on both sides are rounding noise
@@ -636,7 +637,11 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
             ends = BracketEnds(g, mu[ab], known | ~real)
             batch = _locate_opts(hb, opts, np.where(coarse, coarse_tol, omega_tol), ~coarse & real)
             fields, _ = fn(system, hb, u[a], u[b], k, batch, ends)
-            out += [BifurcationPoint(kind=r[2], index=r[1], **f) for r, f in zip(chunk, fields)]
+            host = {name: np.asarray(x) for name, x in fields.items()}
+            out += [
+                BifurcationPoint(kind=r[2], index=r[1], **{f: x[j, ...] for f, x in host.items()})
+                for j, r in enumerate(chunk)
+            ]
         return out
 
     brackets = _brackets(branch, opts.stability, tests)
