@@ -501,13 +501,37 @@ def _switch_intervals(vm, hb, coeffs, omega, n_steps, crossings):
     cap = _crossing_cap(n_steps)
     tc, k, valid, g0 = (x[:cap] for x in crossings[:4])
     ngrid = 2 * n_steps + 1
-    nodes = jnp.concatenate([jnp.arange(ngrid) * (0.5 * h), jnp.where(valid, tc, period)])
-    order = jnp.argsort(nodes, stable=True)  # a grid node before a crossing at the same time
-    t, on_grid = nodes[order], order < ngrid
+    grid = jnp.arange(ngrid) * (0.5 * h)
+    # Both sorted (the crossings in time order, valid first): merged by their ranks, a grid node
+    # before a crossing at the same time.
+    t, on_grid, at = _merge_sorted(grid, jnp.where(valid, jnp.minimum(tc, period), period))
     standard = on_grid[:-1] & on_grid[1:]
     width = jnp.where(standard, 0.5 * h, t[1:] - t[:-1])
-    ends = jnp.argsort(order)[ngrid:] - 1  # the interval that ends at each crossing
+    ends = at - 1  # the interval that ends at each crossing
     return t[:-1], width, standard, _saltations(vm, hb, coeffs, omega, (tc, k, valid, g0), ends, ngrid - 1 + cap)
+
+
+def _merge_sorted(a, b):
+    """The sorted union of the sorted 1-D arrays `a` and `b` (an entry of `a` before an equal one
+    of `b`), whether each entry comes from `a`, and where `b`'s entries went: from the ranks
+    (one fused comparison of every pair and a scatter: 2.8 µs for the 129 + 32 nodes of a
+    64-step period, where XLA's CPU sort took 10 µs, and its inverse permutation more)."""
+    at_a = jnp.arange(a.shape[0]) + jnp.sum(b[None, :] < a[:, None], axis=1)
+    at_b = jnp.arange(b.shape[0]) + jnp.sum(a[None, :] <= b[:, None], axis=1)
+    n = a.shape[0] + b.shape[0]
+    merged = jnp.zeros(n, a.dtype).at[at_a].set(a, unique_indices=True).at[at_b].set(b, unique_indices=True)
+    from_a = jnp.zeros(n, bool).at[at_a].set(True, unique_indices=True)
+    return merged, from_a, at_b
+
+
+def _argsort_small(x):
+    """``jnp.argsort(x, stable=True)`` of a short 1-D `x`, NaN taken as +inf (after the finite
+    entries, among the +inf in index order), from the ranks: one fused comparison of every
+    pair and a scatter (1.5 µs for 64 entries, where XLA's CPU sort takes 3.6 µs)."""
+    i = jnp.arange(x.shape[0])
+    v = jnp.where(jnp.isnan(x), jnp.inf, x)
+    before = (v[None, :] < v[:, None]) | ((v[None, :] == v[:, None]) & (i[None, :] < i[:, None]))
+    return jnp.zeros_like(i).at[jnp.sum(before, axis=1)].set(i, unique_indices=True)
 
 
 def _own(values, k):
@@ -604,6 +628,11 @@ def _dense_monodromy(vm, hb, coeffs, omega, n_steps):
     return _stepped(vm, hb, coeffs, omega, n_steps, propagate)
 
 
+#: A crossing's Newton refinement stops once its updates are below this fraction of its
+#: sub-step (quadratic convergence: the next update would be at rounding level).
+_CROSSING_STEP_TOL = 1e-12
+
+
 def _all_switch_crossings(vm, hb, coeffs, omega, n_steps: int):
     """Every sign change of every switch function over the period, in time order.
 
@@ -662,20 +691,24 @@ def _all_switch_crossings(vm, hb, coeffs, omega, n_steps: int):
     def refine(theta, idx):  # Newton on the harmonic solution for the entries idx, dg/dt = ∂g/∂t + ∇g·q'
         st, wd, kk, ok = start[idx], width[idx], k[idx], valid[idx]
 
-        def step(th, _):
+        def step(c):
+            th, i, _ = c
             tc = st + th * wd
             q, v = _state(hb, coeffs, omega, tc)
             g, dgdt = jax.vmap(lambda t, q, v: jax.jvp(gfun, (t, q), (jnp.ones_like(t), v)))(tc, q, v)
             g, dg = _own(g, kk), _own(dgdt, kk) * wd
             d = jnp.where(ok & (jnp.abs(dg) > 0), g / jnp.where(jnp.abs(dg) > 0, dg, 1.0), 0.0)
-            return jnp.clip(th - d, 0.0, 1.0), None
+            return jnp.clip(th - d, 0.0, 1.0), i + 1, jnp.max(jnp.abs(d)) > _CROSSING_STEP_TOL
 
-        # Six steps: near grazing the roots are flat.
-        return theta.at[idx].set(jax.lax.scan(step, theta[idx], None, length=6)[0], mode="drop")
+        # Up to six steps (near grazing the roots are flat); fewer once every update is below
+        # `_CROSSING_STEP_TOL` of the sub-step (the next would be at rounding level): mostly 3.
+        init = (theta[idx], jnp.asarray(0), jnp.asarray(True))
+        th = jax.lax.while_loop(lambda c: (c[1] < 6) & c[2], step, init)[0]
+        return theta.at[idx].set(th, mode="drop")
 
     theta = _in_chunks(jnp.minimum(n_cross, n_steps), n_steps, refine, theta)
     tc = jnp.where(valid, start + theta * width, jnp.inf)
-    order = jnp.argsort(tc)
+    order = _argsort_small(tc)
     return tc[order], k[order], valid[order], ga[order], n_cross > n_steps
 
 
@@ -784,7 +817,7 @@ def default_floquet_steps(hb: HarmonicBalance) -> int:
 def sorted_multipliers(mono) -> Complex[Array, " m"]:
     """Eigenvalues of the monodromy matrix, largest modulus first."""
     mu = jnp.linalg.eigvals(mono)
-    return mu[jnp.argsort(-jnp.abs(mu))]
+    return mu[_argsort_small(-jnp.abs(mu))]
 
 
 def system_multipliers(system: AbstractSystem, mono) -> Complex[Array, " m"]:
