@@ -445,6 +445,32 @@ def test_interval_weights_are_those_of_each_interval(n_other):
         np.testing.assert_allclose(g, w, rtol=1e-13, atol=1e-15)
 
 
+def test_rank_orderings_equal_numpy_stable_sorts():
+    """The crossing search's sort-free orderings: ties keep their order, NaN goes last; the
+    merge puts an entry of the first list before an equal one of the second."""
+    from hypoidjax._solvers.floquet import _argsort_small, _merge_sorted
+
+    rng = np.random.default_rng(7)
+    argsort = jax.jit(_argsort_small)
+    for n in (1, 2, 7, 64):
+        for trial in range(6):
+            x = rng.integers(0, 4, n).astype(float) if trial % 2 else rng.normal(size=n)
+            if trial == 2:
+                x[rng.integers(0, n, max(1, n // 3))] = np.nan
+            if trial == 4:
+                x[rng.integers(0, n, max(1, n // 3))] = np.inf
+            np.testing.assert_array_equal(argsort(jnp.asarray(x)), np.argsort(x, kind="stable"))
+    merge = jax.jit(_merge_sorted)
+    for _ in range(5):
+        a = np.sort(rng.integers(0, 12, 17)).astype(float)
+        b = np.sort(rng.integers(0, 12, 6)).astype(float)
+        merged, from_a, at_b = merge(jnp.asarray(a), jnp.asarray(b))
+        order = np.argsort(np.concatenate([a, b]), kind="stable")
+        np.testing.assert_array_equal(merged, np.concatenate([a, b])[order])
+        np.testing.assert_array_equal(from_a, order < a.size)
+        np.testing.assert_array_equal(at_b, np.argsort(order)[a.size :])
+
+
 @pytest.mark.parametrize("stages", [2, 3])
 def test_stage_weights_are_the_collocation_integrals(stages):
     """``a_ij = ∫₀^{c_i} e^{z(c_i-σ)} ℓ_j(σ) dσ`` and ``b_j`` (the same to 1) against a 64-point
