@@ -269,6 +269,22 @@ def test_structured_jacobian_equals_autodiff_of_residual(baseline_branch):
     assert np.allclose(jx, ref, atol=1e-12)
 
 
+@pytest.mark.parametrize("r, n, k", [(16, 256, 1), (3, 7, 2), (4, 9, 3), (5, 12, 1), (2, 64, 4)])
+def test_aft_jacobian_from_dfts_equals_the_dense_products(r, n, k):
+    """The AFT Jacobian's force terms from the samples' DFTs equal ``P diag(A) E + P diag(B) E D``
+    formed densely, also with so few samples that harmonics up to 2R alias (n < 4R)."""
+    from hypoidjax._fourier import derivative_matrix
+    from hypoidjax._solvers.hbm import _aft_jacobian
+
+    hb = hj.HarmonicBalance(r, n)
+    p, e = np.asarray(hb.analysis()), np.asarray(hb.synthesis())
+    rng = np.random.default_rng(r * n + k)
+    a, b = rng.normal(size=(n, k, k)), rng.normal(size=(n, k, k))
+    ref = np.einsum("rt,tij,ts->risj", p, a, e) + np.einsum("rt,tij,ts->risj", p, b, e @ derivative_matrix(r))
+    got = np.asarray(_aft_jacobian(r, n, jnp.asarray(a), jnp.asarray(b)))
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+
+
 def test_expm_batch_matches_scipy_pade():
     from hypoidjax._solvers.floquet import expm_batch
 

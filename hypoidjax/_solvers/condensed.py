@@ -39,10 +39,9 @@ import jax.numpy as jnp
 
 from .. import _linalg
 from .._cache import eval_shape_memo
-from .._fourier import derivative_matrix
 from .._spectral import _gram_schmidt, harmonic_compliance, projected_compliance
 from .._system import AbstractSystem
-from .hbm import HarmonicBalance, _sandwich
+from .hbm import HarmonicBalance, _aft_jacobian
 
 
 def _orthonormal(phi):
@@ -291,13 +290,9 @@ class CondensedHarmonicBalance(eqx.Module):
         (r, comp), (jw, _) = jax.jvp(
             lambda om: self._residual_and_compliance(system, x, om), (omega,), (jnp.ones_like(omega),)
         )
-        aft = self.aft
-        e = aft.synthesis()
-        e1 = self.fundamental(omega) * (e @ jnp.asarray(derivative_matrix(self.n_harmonics)))
         t, z, zd = self._reduced_samples(system, x, omega)
         gz, gzd = jax.vmap(jax.jacfwd(system.reduced_force, argnums=(1, 2)), in_axes=(0, 0, 0, None))(t, z, zd, omega)
-        p = aft.analysis()
-        jg = _sandwich(p, gz, e, gzd, e1)  # dG/dZ
+        jg = _aft_jacobian(self.n_harmonics, self.aft.n_samples, gz, self.fundamental(omega) * gzd)  # dG/dZ
         g0, gr = _to_blocks(jg)  # (m, ncoeff, m), (R, 2m, ncoeff, m)
         z0 = comp.z0 @ g0.reshape(g0.shape[0], -1)
         zr = jnp.einsum("rij,rjk->rik", comp.zr, gr.reshape(gr.shape[0], gr.shape[1], -1))

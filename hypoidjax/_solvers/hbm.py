@@ -11,6 +11,8 @@ all forces, not only the backlash function, go through the DFT, eq 3.46) and pro
 onto the harmonics by the DFT. The Jacobian comes from autodiff; Newton is optimistix's.
 """
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -136,17 +138,16 @@ class HarmonicBalance(eqx.Module):
 
         Structured AFT form: with ``P E = I`` on the R harmonics (``n > 2R``),
         ``∂R/∂X = w² D² ⊗ M - P (∂F/∂q E + w ∂F/∂q' E D)``, with the per-sample force
-        Jacobians from autodiff (``2 ndof`` forward passes instead of ``N``) and one product
-        with the DFT for both force terms; equal to ``jax.jacfwd`` of the residual to rounding
-        (tested). ``∂R/∂Ω`` is one JVP.
+        Jacobians from autodiff (``2 ndof`` forward passes instead of ``N``) and both force
+        terms built from the per-sample Jacobians' DFTs (`_aft_jacobian`); equal to
+        ``jax.jacfwd`` of the residual to rounding (tested). ``∂R/∂Ω`` is one JVP.
         """
-        e = self.synthesis()
         d = derivative_matrix(self.n_harmonics)
         w = self.fundamental(omega)
         t, q, v, _ = self.states(coeffs, omega)
         fq, fv = jax.vmap(jax.jacfwd(system.force, argnums=(1, 2)), in_axes=(0, 0, 0, None))(t, q, v, omega)
-        jx = w**2 * jnp.einsum("rs,ij->risj", jnp.asarray(d @ d), system.mass_matrix()) - _sandwich(
-            self.analysis(), fq, e, w * fv, e @ jnp.asarray(d)
+        jx = w**2 * jnp.einsum("rs,ij->risj", jnp.asarray(d @ d), system.mass_matrix()) - _aft_jacobian(
+            self.n_harmonics, self.n_samples, fq, w * fv
         )
         phi = rigid_basis(system)
         if phi.shape[1] > 0:
@@ -177,19 +178,98 @@ class HarmonicBalance(eqx.Module):
         return coeffs
 
 
-def _sandwich(p, a, e, b, f):
-    """``Σ_t P[r, t] (A[t, i, j] E[t, s] + B[t, i, j] F[t, s])`` as ``(r, i, s, j)``.
+@functools.cache
+def _product_tables(n_harmonics: int, n_samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where each entry of ``P diag(g) E`` and of ``P diag(g) E D`` takes its two terms from
+    the DFT coefficients ``[C_0..C_2R, S_0..S_2R, 0]`` of g (``C_m, S_m = Σ_t g_t (cos, sin)(m θ_t)
+    / n``), from the products of the trigonometric basis:
 
-    The two per-sample Jacobian terms of the AFT Jacobian in one product with the DFT ``P``
-    (one ``(ncoeff, n) @ (n, ·)`` matrix product instead of two three-operand contractions)
-    for up to 2 coordinates: for the pair at R = 16 2.4x faster, the rotor's 2 condensed
-    coordinates 1.15x; for 14 DOFs the two contractions are 2.5x faster, and are kept.
+    - mean row: ``C_s`` (cosine column s), ``S_s`` (sine column);
+    - cosine row r: ``2 C_r`` (mean column), ``C_{r-s} + C_{r+s}``, ``S_{s+r} + S_{s-r}``;
+    - sine row r: ``2 S_r``, ``S_{r+s} + S_{r-s}``, ``C_{r-s} - C_{r+s}``;
+
+    with ``C_{-m} = C_m``, ``S_{-m} = -S_m``; ``D`` moves column ``2s-1`` to ``2s`` times s and
+    ``2s`` to ``2s-1`` times -s. Returns ``(index, coef)``, both ``(2, ncoeff, ncoeff, 2)``
+    (the `E` and the `E D` tables; the last axis the two terms). Exact for any ``n > 2R``
+    (indices past ``n/2`` alias back).
     """
-    n, k = a.shape[0], a.shape[1]
-    if k > 2:
-        return jnp.einsum("rt,tij,ts->risj", p, a, e) + jnp.einsum("rt,tij,ts->risj", p, b, f)
-    wt = a[:, :, None, :] * e[:, None, :, None] + b[:, :, None, :] * f[:, None, :, None]
-    return (p @ wt.reshape(n, -1)).reshape(p.shape[0], k, e.shape[1], a.shape[2])
+    m = 2 * n_harmonics + 1
+    zero = 2 * m  # the appended zero
+
+    def c(k):  # C_|k|
+        return (abs(k), 1.0)
+
+    def sn(k):  # S_k = sign(k) S_|k|
+        return (m + abs(k), float(np.sign(k)))
+
+    def entry(row, col):
+        (ra, ka), (ca, kb) = (row, col)
+        if ra == 0:  # the mean row
+            return [c(0), (zero, 0.0)] if ca == 0 else [c(kb) if ca == 1 else sn(kb), (zero, 0.0)]
+        if ca == 0:
+            return [(c(ka)[0], 2.0) if ra == 1 else (sn(ka)[0], 2.0), (zero, 0.0)]
+        if ra == 1 and ca == 1:
+            return [c(ka - kb), c(ka + kb)]
+        if ra == 1:
+            return [sn(kb + ka), sn(kb - ka)]
+        if ca == 1:
+            return [sn(ka + kb), sn(ka - kb)]
+        cm, cp = c(ka - kb), c(ka + kb)
+        return [cm, (cp[0], -cp[1])]
+
+    def kind(i):  # (0 mean | 1 cosine | 2 sine, harmonic)
+        return (0, 0) if i == 0 else (1 if i % 2 else 2, (i + 1) // 2)
+
+    index = np.full((2, m, m, 2), zero)
+    coef = np.zeros((2, m, m, 2))
+    for i in range(m):
+        for j in range(m):
+            for t, (k, v) in enumerate(entry(kind(i), kind(j))):
+                index[0, i, j, t], coef[0, i, j, t] = k, v
+            if j > 0:  # (A D)[:, 2s] = s A[:, 2s-1], (A D)[:, 2s-1] = -s A[:, 2s]
+                s_h = (j + 1) // 2
+                src, scale = (j - 1, s_h) if j % 2 == 0 else (j + 1, -s_h)
+                for t, (k, v) in enumerate(entry(kind(i), kind(src))):
+                    index[1, i, j, t], coef[1, i, j, t] = k, scale * v
+    # Harmonics past n/2 alias: C_k = C_{n-k}, S_k = -S_{n-k}.
+    half = n_samples // 2
+    for which, base in ((0, 0), (1, m)):
+        sel = (index >= base) & (index < base + m) & (index - base > half)
+        k = index - base
+        index = np.where(sel, base + (n_samples - k), index)
+        if which == 1:
+            coef = np.where(sel, -coef, coef)
+    if np.any((index % m > half) & (index < zero)):
+        raise AssertionError("aliased harmonic out of range")
+    return index, coef
+
+
+def _aft_jacobian(n_harmonics: int, n_samples: int, a, b):
+    """``Σ_t P[r, t] (A[t, i, j] E[t, s] + B[t, i, j] (E D)[t, s])`` as ``(r, i, s, j)``.
+
+    The AFT Jacobian's two force terms (A the per-sample Jacobian in q, B that in q' times
+    the fundamental frequency), from the DFT of A and B along the samples: each entry of
+    ``P diag(g) E`` is a sum of two of g's DFT coefficients up to harmonic 2R
+    (`_product_tables`), so the ``(ncoeff, n) @ (n, ncoeff)`` products become two real FFTs and
+    a gather, equal to rounding (tested): ``O(k² (n log n + R²))`` instead of ``O(k² n R²)``.
+    Whole continuation loops against the products (one process, alternating runs): the ch3
+    pair at R = 16 without Floquet 40-42 → 35-36 ms, at R = 32 185 → 181 ms (unchanged); the
+    light Table 5.1 rotor (condensed, k = 2, R = 8) 85 → 78 ms, with Floquet 139 → 129 ms.
+    """
+    index, coef = _product_tables(n_harmonics, n_samples)
+    m, n = 2 * n_harmonics + 1, n_samples
+
+    def coefficients(g):  # [C_0..C_{n/2}, S_0..S_{n/2}] padded to the table's layout
+        f = jnp.fft.rfft(g, axis=0) / n
+        top = min(m, f.shape[0])
+        pad = [(0, m - top)] + [(0, 0)] * (g.ndim - 1)
+        cs = jnp.concatenate([jnp.pad(f.real[:top], pad), jnp.pad(-f.imag[:top], pad)], axis=0)
+        return jnp.concatenate([cs, jnp.zeros((1, *g.shape[1:]))], axis=0)
+
+    ca, cb = coefficients(a), coefficients(b)
+    w = coef[..., None, None]
+    out = jnp.sum(w[0] * ca[index[0]] + w[1] * cb[index[1]], axis=2)  # (r, s, i, j)
+    return jnp.transpose(out, (0, 2, 1, 3))
 
 
 def rigid_basis(system: AbstractSystem) -> Float[Array, "ndof k"]:
