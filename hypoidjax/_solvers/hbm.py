@@ -190,24 +190,29 @@ def _product_tables(n_harmonics: int, n_samples: int) -> tuple[np.ndarray, np.nd
 
     with ``C_{-m} = C_m``, ``S_{-m} = -S_m``; ``D`` moves column ``2s-1`` to ``2s`` times s and
     ``2s`` to ``2s-1`` times -s. Returns ``(index, coef)``, both ``(2, ncoeff, ncoeff, 2)``
-    (the `E` and the `E D` tables; the last axis the two terms). Exact for any ``n > 2R``
-    (indices past ``n/2`` alias back).
+    (the `E` and the `E D` tables; the last axis the two terms). Exact for any ``n > 2R``:
+    harmonics past ``n/2`` alias back (``C_k = C_{n-k}``, ``S_k = -S_{n-k}``).
     """
     m = 2 * n_harmonics + 1
     zero = 2 * m  # the appended zero
 
-    def c(k):  # C_|k|
-        return (abs(k), 1.0)
+    def folded(k):  # |k| aliased into 0..n/2, and the sign S_k takes there (C_k keeps its own)
+        sign, k = float(np.sign(k)), abs(k) % n_samples
+        return (n_samples - k, -sign) if k > n_samples // 2 else (k, sign)
 
-    def sn(k):  # S_k = sign(k) S_|k|
-        return (m + abs(k), float(np.sign(k)))
+    def c(k):  # C_k
+        return (folded(k)[0], 1.0)
+
+    def sn(k):  # S_k
+        k, sign = folded(k)
+        return (m + k, sign)
 
     def entry(row, col):
         (ra, ka), (ca, kb) = (row, col)
         if ra == 0:  # the mean row
             return [c(0), (zero, 0.0)] if ca == 0 else [c(kb) if ca == 1 else sn(kb), (zero, 0.0)]
         if ca == 0:
-            return [(c(ka)[0], 2.0) if ra == 1 else (sn(ka)[0], 2.0), (zero, 0.0)]
+            return [(c(ka)[0], 2.0) if ra == 1 else (sn(ka)[0], 2.0 * sn(ka)[1]), (zero, 0.0)]
         if ra == 1 and ca == 1:
             return [c(ka - kb), c(ka + kb)]
         if ra == 1:
@@ -231,16 +236,6 @@ def _product_tables(n_harmonics: int, n_samples: int) -> tuple[np.ndarray, np.nd
                 src, scale = (j - 1, s_h) if j % 2 == 0 else (j + 1, -s_h)
                 for t, (k, v) in enumerate(entry(kind(i), kind(src))):
                     index[1, i, j, t], coef[1, i, j, t] = k, scale * v
-    # Harmonics past n/2 alias: C_k = C_{n-k}, S_k = -S_{n-k}.
-    half = n_samples // 2
-    for which, base in ((0, 0), (1, m)):
-        sel = (index >= base) & (index < base + m) & (index - base > half)
-        k = index - base
-        index = np.where(sel, base + (n_samples - k), index)
-        if which == 1:
-            coef = np.where(sel, -coef, coef)
-    if np.any((index % m > half) & (index < zero)):
-        raise AssertionError("aliased harmonic out of range")
     return index, coef
 
 
