@@ -50,6 +50,15 @@ def timed(fn):
     return out, time.perf_counter() - t0
 
 
+def cpu_timed(fn):
+    """``(wall s, process CPU s)`` of one run: the CPU time counts every thread of this
+    process (XLA may run a program's independent operations on both cores) and not the time
+    other tenants of a shared machine take from it."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    jax.block_until_ready(fn())
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
 def scipy_steady_state(pair, omega, n_transient=200, n_record=20):
     """LSODA steady state (rtol 1e-10, the tolerance that matches our NI accuracy in
     `bench_ni.py`) on a plain NumPy right-hand side, so no JAX dispatch is timed."""
@@ -58,11 +67,11 @@ def scipy_steady_state(pair, omega, n_transient=200, n_record=20):
     rhs = numpy_rhs(pair, omega)
     period = 2 * np.pi / omega
     y0 = np.array([float(pair.reference_state()[0]), 0.0])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     sol = scipy.integrate.solve_ivp(
         rhs, (0, (n_transient + n_record) * period), y0, method="LSODA", rtol=1e-10, atol=1e-10
     )
-    return time.perf_counter() - t0, sol
+    return time.perf_counter() - t0, sol, time.process_time() - c0
 
 
 def run_process(env) -> tuple[float, str]:
@@ -129,13 +138,23 @@ def main():
 
     # Against scipy steady states over a sample of the same Ω points.
     pick = np.linspace(0, len(d_new["omega"]) - 1, args.scipy_points).astype(int)
-    times = [scipy_steady_state(pair, float(d_new["omega"][k]))[0] for k in pick]
-    per_point_scipy = float(np.mean(times))
+    runs = [scipy_steady_state(pair, float(d_new["omega"][k])) for k in pick]
+    per_point_scipy = float(np.mean([r[0] for r in runs]))
     per_point_hbm = warm16 / len(d_new["omega"])
     print(
         f"scipy LSODA steady state: {per_point_scipy:.3f} s per point (mean of {len(pick)}); "
         f"HBM+Floquet+locating: {1e3 * per_point_hbm:.2f} ms per point; ratio {per_point_scipy / per_point_hbm:.0f}x; "
         f"branch at the same resolution: scipy ≈ {per_point_scipy * len(d_new['omega']):.0f} s vs {warm16:.2f} s"
+    )
+    # The same ratio in process CPU time (LSODA runs on one thread; the branch's CPU above its
+    # wall time is XLA running independent operations of a program on both cores).
+    cpu_scipy = float(np.mean([r[2] for r in runs]))
+    branch_runs = [cpu_timed(lambda: hj.continuation(pair, 0.2, 2.5, harmonics=16).omega) for _ in range(3)]
+    wall_b, cpu_b = min(branch_runs, key=lambda x: x[1])
+    n16 = len(d_new["omega"])
+    print(
+        f"in CPU time: LSODA {cpu_scipy:.3f} s per point, branch {1e3 * cpu_b / n16:.2f} ms per point "
+        f"(CPU/wall {cpu_b / wall_b:.2f}); ratio {cpu_scipy / (cpu_b / n16):.0f}x"
     )
 
     if not args.skip_processes:
