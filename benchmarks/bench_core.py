@@ -6,7 +6,8 @@
    step rule (the previous behaviour: no Ω cap, no turn or solution-change targets).
 3. Per Ω point: HBM + Floquet against a scipy `solve_ivp` steady state (LSODA on a NumPy
    right-hand side, 200 transient + 20 recorded periods, rtol 1e-10) on a sample of the
-   branch's points, and the whole branch against scipy at the same resolution (extrapolated).
+   branch's points, and the whole branch against scipy at the same resolution (extrapolated);
+   the ratio also in process CPU time.
 4. Whole processes: `python -c` running the branch the way `hypoidjax frf` does (compilation
    cache on, `timed_continuation`), cold (empty cache) and repeated.
 5. Floquet steps: the switch-split Magnus product against 1024 steps along the branch.
@@ -61,7 +62,8 @@ def cpu_timed(fn):
 
 def scipy_steady_state(pair, omega, n_transient=200, n_record=20):
     """LSODA steady state (rtol 1e-10, the tolerance that matches our NI accuracy in
-    `bench_ni.py`) on a plain NumPy right-hand side, so no JAX dispatch is timed."""
+    `bench_ni.py`) on a plain NumPy right-hand side, so no JAX dispatch is timed.
+    Returns ``(wall s, process CPU s, solution)``."""
     from bench_ni import numpy_rhs
 
     rhs = numpy_rhs(pair, omega)
@@ -71,7 +73,7 @@ def scipy_steady_state(pair, omega, n_transient=200, n_record=20):
     sol = scipy.integrate.solve_ivp(
         rhs, (0, (n_transient + n_record) * period), y0, method="LSODA", rtol=1e-10, atol=1e-10
     )
-    return time.perf_counter() - t0, sol, time.process_time() - c0
+    return time.perf_counter() - t0, time.process_time() - c0, sol
 
 
 def run_process(env) -> tuple[float, str]:
@@ -91,9 +93,8 @@ def main():
     print(f"{'R':>4} {'n':>6} {'points':>7} {'compile s':>10} {'solve s':>8} {'locate s':>9} {'ms/point':>9}")
     for r in (8, 16, 32):
         b, t = hj.timed_continuation(pair, 0.2, 2.5, harmonics=r)
-        _, warm = min(
-            (timed(lambda: hj.continuation(pair, 0.2, 2.5, harmonics=r).omega) for _ in range(2)), key=lambda x: x[1]
-        )
+        runs = [cpu_timed(lambda: hj.continuation(pair, 0.2, 2.5, harmonics=r).omega) for _ in range(2)]
+        warm = min(wall for wall, _ in runs)
         n = len(b)
         print(
             f"{r:4d} {b.hb.n_samples:6d} {n:7d} {t['compile_s']:10.2f} {warm:8.3f} {t['locate_s']:9.3f} "
@@ -101,6 +102,7 @@ def main():
         )
         if r == 16:
             warm16, b16 = warm, b
+            wall_b, cpu_b = min(runs, key=lambda x: x[1])  # the run of least CPU time, and its wall time
 
     legacy = hj.continuation(pair, 0.2, 2.5, harmonics=16, **LEGACY_STEPS)
     _, t_legacy = min(
@@ -138,8 +140,8 @@ def main():
 
     # Against scipy steady states over a sample of the same Ω points.
     pick = np.linspace(0, len(d_new["omega"]) - 1, args.scipy_points).astype(int)
-    runs = [scipy_steady_state(pair, float(d_new["omega"][k])) for k in pick]
-    per_point_scipy = float(np.mean([r[0] for r in runs]))
+    lsoda = [scipy_steady_state(pair, float(d_new["omega"][k])) for k in pick]
+    per_point_scipy = float(np.mean([r[0] for r in lsoda]))
     per_point_hbm = warm16 / len(d_new["omega"])
     print(
         f"scipy LSODA steady state: {per_point_scipy:.3f} s per point (mean of {len(pick)}); "
@@ -148,9 +150,7 @@ def main():
     )
     # The same ratio in process CPU time (LSODA runs on one thread; the branch's CPU above its
     # wall time is XLA running independent operations of a program on both cores).
-    cpu_scipy = float(np.mean([r[2] for r in runs]))
-    branch_runs = [cpu_timed(lambda: hj.continuation(pair, 0.2, 2.5, harmonics=16).omega) for _ in range(3)]
-    wall_b, cpu_b = min(branch_runs, key=lambda x: x[1])
+    cpu_scipy = float(np.mean([r[1] for r in lsoda]))
     n16 = len(d_new["omega"])
     print(
         f"in CPU time: LSODA {cpu_scipy:.3f} s per point, branch {1e3 * cpu_b / n16:.2f} ms per point "
