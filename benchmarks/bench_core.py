@@ -1,7 +1,8 @@
 """Core timings, measured in one run (ratios are what to compare on a shared machine).
 
-1. The ch3 baseline branch (Ω 0.2-2.5, with stability) at R = 8, 16, 32: points, compile and
-   solve seconds from `timed_continuation` (compiled ahead of time, solved once), ms per point.
+1. The ch3 baseline branch (Ω 0.2-2.5, with stability) at R = 8, 16, 32: points, compile
+   (the three programs' in full, and their wall time) and solve seconds from
+   `timed_continuation` (compiled ahead of time, solved once), ms per point.
 2. Resolution: the default step control against the same loop with only the Newton-count
    step rule (the previous behaviour: no Ω cap, no turn or solution-change targets).
 3. Per Ω point: HBM + Floquet against a scipy `solve_ivp` steady state (LSODA on a NumPy
@@ -90,14 +91,20 @@ def main():
     args = ap.parse_args()
     pair = hj.preset("ch3-baseline")
 
-    print(f"{'R':>4} {'n':>6} {'points':>7} {'compile s':>10} {'solve s':>8} {'locate s':>9} {'ms/point':>9}")
+    # compile s: the three programs' compiles in full; compile wall s: the wall time they took
+    # (the multipliers' and the locator's run in threads beside the loop's).
+    print(
+        f"{'R':>4} {'n':>6} {'points':>7} {'compile s':>10} {'compile wall s':>15} {'solve s':>8} {'locate s':>9} "
+        f"{'ms/point':>9}"
+    )
     for r in (8, 16, 32):
         b, t = hj.timed_continuation(pair, 0.2, 2.5, harmonics=r)
         runs = [cpu_timed(lambda: hj.continuation(pair, 0.2, 2.5, harmonics=r).omega) for _ in range(2)]
         warm = min(wall for wall, _ in runs)
         n = len(b)
         print(
-            f"{r:4d} {b.hb.n_samples:6d} {n:7d} {t['compile_s']:10.2f} {warm:8.3f} {t['locate_s']:9.3f} "
+            f"{r:4d} {b.hb.n_samples:6d} {n:7d} {t['compile_s']:10.2f} {t['compile_s'] - t['overlap_s']:15.2f} "
+            f"{warm:8.3f} {t['locate_s']:9.3f} "
             f"{1e3 * warm / n:9.2f}"
         )
         if r == 16:

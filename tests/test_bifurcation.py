@@ -209,25 +209,28 @@ def test_folds_located_coarsely_first_give_the_points_of_locating_each_fully(mon
 
 
 def test_locating_in_batches_of_any_size_gives_the_same_points(monkeypatch):
-    """The brackets are located `LOCATE_BATCH` to a compiled call (padding slots stop at once):
-    in batches of 3 (the TE 0.225 pair's 10 fold brackets in four calls, the peak's sides in a
-    later call than the brackets) the located points and the peak are bit for bit those of one
-    batch, and each is converged."""
+    """The brackets are located `LOCATE_BATCH` to a compiled call, in rounds (padding slots
+    stop at once): in batches of 3 (the TE 0.225 pair's 10 fold brackets in four calls, the peak's sides in a
+    later call than the brackets) the located points and the peak are those of one batch, and
+    each is converged."""
     from hypoidjax._solvers import continuation as C
-    from hypoidjax._solvers.bifurcation import _locate_points
+    from hypoidjax._solvers.bifurcation import _locate_round
 
     system = hj.preset("ch4-te-0.225")
     one = hj.continuation(system, 0.2, 2.5, harmonics=8)
-    calls = []
+    calls = []  # (batch, first round)
     monkeypatch.setattr(C, "LOCATE_BATCH", 3)
-    monkeypatch.setattr(C, "_locate_points", lambda *a: calls.append(a[2].shape[0]) or _locate_points(*a))
+    monkeypatch.setattr(C, "_locate_round", lambda *a: calls.append((a[2].shape[0], bool(a[-1]))) or _locate_round(*a))
     small = hj.continuation(system, 0.2, 2.5, harmonics=8)
-    assert len(C._brackets(one, True)) + 2 > 3 and len(calls) >= 4 and set(calls) == {3}
+    assert len(C._brackets(one, True)) + 2 > 3 and sum(f for _, f in calls) >= 4 and {b for b, _ in calls} == {3}
     assert len(one.bifurcations()) >= 3
+    # Bit for bit with XLA's optimisations; to rounding (5e-15 seen) at LLVM level 0, which
+    # compiles the slot's code differently for the two batch sizes.
     for p, q in zip(one.bifurcations() + [one.peak()], small.bifurcations() + [small.peak()], strict=True):
-        assert (p.kind, p.index, float(p.omega)) == (q.kind, q.index, float(q.omega)) and bool(p.converged)
-        assert np.array_equal(np.asarray(p.coeffs), np.asarray(q.coeffs))
-        assert np.array_equal(np.asarray(p.multipliers), np.asarray(q.multipliers))
+        assert (p.kind, p.index) == (q.kind, q.index) and bool(p.converged)
+        assert abs(float(p.omega) - float(q.omega)) <= 1e-13
+        np.testing.assert_allclose(np.asarray(p.coeffs), np.asarray(q.coeffs), rtol=0, atol=1e-13)
+        np.testing.assert_allclose(np.asarray(p.multipliers), np.asarray(q.multipliers), rtol=0, atol=1e-12)
 
 
 def test_a_merge_within_the_coarse_tolerance_of_its_threshold_is_undecided():

@@ -152,13 +152,13 @@ def _program(env, which):
 
 
 def test_stored_programs_skip_the_trace_and_give_the_same_branch(tmp_path):
-    """A second process reads the compiled start guess, loop and locator back and gets the same
-    branch bit for bit; a user's class is never stored."""
+    """A second process reads the compiled start guess, loop, multipliers and locator back and
+    gets the same branch bit for bit; a user's class is never stored."""
     env = {"HYPOIDJAX_CACHE_DIR": str(tmp_path), "HYPOIDJAX_NO_CACHE": ""}
     first = _program(env, "package")
-    assert (first["read"], first["written"]) == (0, 3)
+    assert (first["read"], first["written"]) == (0, 4)
     second = _program(env, "package")
-    assert (second["read"], second["written"]) == (3, 0)
+    assert (second["read"], second["written"]) == (4, 0)
     assert second["rms"] == first["rms"] and second["folds"] == first["folds"] and len(first["folds"]) == 2
     mine = _program(env, "user")
     assert (mine["read"], mine["written"]) == (0, 0)
@@ -167,16 +167,16 @@ def test_stored_programs_skip_the_trace_and_give_the_same_branch(tmp_path):
 
 @pytest.mark.slow
 def test_stored_programs_of_an_assembly(tmp_path):
-    """The geared rotor's loop and locator are stored too: its forces build no module under the
+    """The geared rotor's loop, multipliers and locator are stored too: its forces build no module under the
     trace (a module's runtime validation is a host callback, and an executable holding one is
     not stored), and its eigenvalues and linear solves run in a process that never lowered them
     (the LAPACK kernels are loaded before a stored executable runs)."""
     env = {"HYPOIDJAX_CACHE_DIR": str(tmp_path), "HYPOIDJAX_NO_CACHE": ""}
     first = _program(env, "rotor")
-    assert (first["read"], first["written"]) == (0, 3)
+    assert (first["read"], first["written"]) == (0, 4)
     assert first["values"] == [0, 1]  # the preset rotor (shaft condensations, bearing operating points)
     second = _program(env, "rotor")
-    assert (second["read"], second["written"]) == (3, 0)
+    assert (second["read"], second["written"]) == (4, 0)
     assert second["values"] == [1, 0]
     assert second["rms"] == first["rms"]
 

@@ -35,7 +35,7 @@ from jaxtyping import Array, Bool, Complex, Float
 
 from .._fourier import basis
 from .._host import device_array
-from .floquet import default_floquet_steps, monodromy, n_multipliers, system_multipliers
+from .floquet import branch_multipliers, default_floquet_steps, monodromy, n_multipliers, system_multipliers
 
 
 #: Kinds of located points. ``"peak"`` is the located maximum of the RMS (not a bifurcation).
@@ -280,27 +280,26 @@ def _opposite(ga, gb):
 _END_A, _END_B, _FALSI, _FINAL, _DONE = range(5)
 
 
-@eqx.filter_jit
-def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds | None = None):
-    """Regula falsi (Illinois) on test function `kind` between two points of the curve.
+def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds | None):
+    """The pieces of the regula-falsi (Illinois) search on test function `kind` between two
+    points of the curve, on a frozen `system`: ``(init, evaluate, needs_mu, update)``.
 
-    One loop does it all, so that its program holds one copy of the corrector and one of the
-    Floquet propagator (it held two and three: 14.4k lines of HLO, now 6.1k; compile about
-    half): its first two passes evaluate the bracket's ends (skipped where `ends` are known),
-    the next ones the regula-falsi iterates, and for a fold or a peak (whose iterations need no
+    A pass of the search is ``update(c, x, mu)`` with ``x = evaluate(c)`` (the corrected curve
+    point of the pass) and `mu` its multipliers, wanted where ``needs_mu(c)``: `_locate` computes
+    them in its loop; `_locate_round` stops there and leaves them to a program of their own.
+    The first two passes evaluate the bracket's ends (skipped where `ends` are known), the next
+    ones the regula-falsi iterates, and for a fold or a peak (whose iterations need no
     multipliers) a last pass solves the located point again and takes its multipliers.
     """
-    system = system.frozen()
     shape = tuple(hb.unknown_shape(system))
     chord = u_b - u_a
     length = jnp.linalg.norm(chord)
     d = chord / length
-    n_mu = n_multipliers(system)
-    nan_mu = jnp.full(n_mu, jnp.nan + 0j)
+    nan_mu = jnp.full(n_multipliers(system), jnp.nan + 0j)
     # Only period-doubling and Neimark-Sacker test functions need the multipliers in every
     # iteration; a fold or a peak gets them once, at the located point (Floquet is most of the
     # cost of an evaluation).
-    needs_mu = (kind == KINDS.index("period-doubling")) | (kind == KINDS.index("neimark-sacker"))
+    every = (kind == KINDS.index("period-doubling")) | (kind == KINDS.index("neimark-sacker"))
 
     def corrected(s, near, s_near, t_near):
         """The curve point in the plane ``d · (u - u_a) = s``, and its tangent, from the
@@ -326,11 +325,13 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
     def after_search(go, ga, gb):  # the phase after the ends or an iterate
         wanted = opts.multipliers & _opposite(ga, gb)  # not for a point without a zero
         last = jnp.where(wanted, _FINAL, _DONE) if opts.stability else _DONE
-        return jnp.where(go, _FALSI, jnp.where(needs_mu, _DONE, last))
+        return jnp.where(go, _FALSI, jnp.where(every, _DONE, last))
 
-    def body(c):
-        phase = c["phase"]
-        sa, ga, sb, gb, side = c["sa"], c["ga"], c["sb"], c["gb"], c["side"]
+    def needs_mu(c):
+        return jnp.asarray(opts.stability) & (every | (c["phase"] == _FINAL))
+
+    def evaluate(c):
+        phase, sa, ga, sb, gb = c["phase"], c["sa"], c["ga"], c["sb"], c["gb"]
         falsi = (sa * gb - sb * ga) / (gb - ga)
         falsi = jnp.where(jnp.isfinite(falsi) & (falsi > sa) & (falsi < sb), falsi, 0.5 * (sa + sb))
         final = phase == _FINAL
@@ -338,19 +339,19 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         # The last pass solves the located point again (the same s, so the same point): at the
         # top of the loop body the corrector runs faster than behind a conditional.
         u, t, ok = corrected(s, c["u"], c["s"], c["t"])
+        slope = jax.lax.cond((kind == PEAK) & ~final, rms_slope, lambda uu, tt: jnp.zeros(()), u, t)
+        return dict(s=s, u=u, t=t, ok=ok, slope=slope)
+
+    def update(c, x, mu):
+        phase = c["phase"]
+        sa, ga, sb, gb, side = c["sa"], c["ga"], c["sb"], c["gb"], c["side"]
+        final = phase == _FINAL
+        s, u, t, ok = x["s"], x["u"], x["t"], x["ok"]
         if opts.stability:
-            mu = jax.lax.cond(
-                needs_mu | final,
-                lambda uu: point_multipliers(system, hb, uu, shape, opts.floquet_steps),
-                lambda uu: nan_mu,
-                u,
-            )
             tests = test_functions(mu, t)
         else:
-            mu = nan_mu
             tests = jnp.stack([fold_test(t), jnp.nan, jnp.nan])
-        slope = jax.lax.cond((kind == PEAK) & ~final, rms_slope, lambda uu, tt: jnp.zeros(()), u, t)
-        g = jnp.concatenate([tests, slope[None]])[kind]
+        g = jnp.concatenate([tests, x["slope"][None]])[kind]
 
         # The ends: b replaces a as the result if its test value is smaller.
         keep_a = (phase == _END_B) & (jnp.abs(c["g"]) <= jnp.abs(g))
@@ -375,7 +376,7 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
                 final, _DONE, after_search(going_on(k, sa_new, wa_new, sb_new, wb_new, ga_new, gb_new), ga_new, gb_new)
             ),
         )
-        return dict(
+        return c | dict(
             phase=nxt,
             k=k,
             sa=sa_new,
@@ -419,10 +420,43 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         g=jnp.where(known, jnp.where(take_a, ga, gb), zero),
         ok=jnp.asarray(True),
     )
-    out = jax.lax.while_loop(lambda c: c["phase"] != _DONE, body, init)
+    return init, evaluate, needs_mu, update
+
+
+def _searched(out, opts: _LocateOptions):
+    """``(u, multipliers, test value, converged, iterations)`` of a finished search."""
     bracketed = _opposite(out["ga"], out["gb"])
     closed = _closed(out["sa"], out["wa"], out["sb"], out["wb"], opts) | (out["g"] == 0)
     return out["u"], out["mu"], out["g"], out["ok"] & bracketed & closed, out["k"]
+
+
+@eqx.filter_jit
+def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds | None = None):
+    """Regula falsi (Illinois) on test function `kind` between two points of the curve
+    (`_search`), the multipliers computed in the loop where a pass needs them.
+
+    One loop does it all, so that its program holds one copy of the corrector and one of the
+    Floquet propagator (it held two and three: 14.4k lines of HLO, now 6.1k; compile about half).
+    """
+    system = system.frozen()
+    shape = tuple(hb.unknown_shape(system))
+    init, evaluate, needs_mu, update = _search(system, hb, u_a, u_b, kind, opts, ends)
+    nan_mu = jnp.full(n_multipliers(system), jnp.nan + 0j)
+
+    def body(c):
+        x = evaluate(c)
+        if opts.stability:
+            mu = jax.lax.cond(
+                needs_mu(c),
+                lambda uu: point_multipliers(system, hb, uu, shape, opts.floquet_steps),
+                lambda uu: nan_mu,
+                x["u"],
+            )
+        else:
+            mu = nan_mu
+        return update(c, x, mu)
+
+    return _searched(jax.lax.while_loop(lambda c: c["phase"] != _DONE, body, init), opts)
 
 
 def point_fields(hb, u, mu, g, ok, coeffs, dof: int, xp=jnp) -> dict:
@@ -446,51 +480,118 @@ def point_fields(hb, u, mu, g, ok, coeffs, dof: int, xp=jnp) -> dict:
     )
 
 
+#: Brackets per call of `_locate_round`, and points per call of `_masked_multipliers` (static
+#: shapes: one compiled program for any count; more take more calls; padding costs nothing).
+#: The light rotor's branch has 31 brackets and two peak sides.
+LOCATE_BATCH = 64
+
+
+def _blank_rounds(batch: int, nu: int, n_mu: int) -> dict:
+    """The carry of `_locate_round` before its first call (a `fresh` call replaces it)."""
+    f = lambda *shape: np.zeros((batch, *shape))
+    i = lambda: np.zeros(batch, np.int64)
+    b = lambda: np.zeros(batch, bool)
+    core = dict(phase=i(), k=i(), sa=f(), ga=f(), wa=f(), sb=f(), gb=f(), wb=f(), side=i(), s=f(), u=f(nu), t=f(nu))
+    core |= dict(mu=np.zeros((batch, n_mu), complex), g=f(), ok=b())
+    return core | dict(wait=b(), pend=dict(s=f(), u=f(nu), t=f(nu), ok=b(), slope=f()))
+
+
 @eqx.filter_jit
-def _locate_point(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds):
-    """The located point's `BifurcationPoint` fields (`point_fields`) and the iterations, in one
-    program: the continuation's records need every DOF's coefficients, and computing them, or
-    even moving a dozen scalars to the device, eagerly cost more than the locating itself on
-    the rotor."""
-    system = system.frozen()
-    u, mu, g, ok, k = _locate(system, hb, u_a, u_b, kind, opts, ends)
+def _locate_round(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds, carry, mu, fresh):
+    """A round of the searches of a batch of brackets, one after the other in one program, with
+    no Floquet propagator in it: each search runs until it is done or its next pass needs
+    multipliers (`_search`), and then waits for them.
+
+    `continuation` computes the multipliers of the waiting points with
+    `_masked_multipliers`, the program that also computes the branch's, and passes them to
+    the next round: one copy of the propagator for the whole branch, located points included
+    (ch3 R = 16: the propagator is about 3.3k of the 5.6k lines of HLO the locator had with
+    its own copy, and most of its compile).
+
+    Every array of the arguments but `system` (frozen), `hb`, `fresh` and `carry` has a
+    leading batch axis, `opts`'s included (each bracket its own `omega_tol` and
+    `multipliers`). `carry`: the previous round's (`_blank_rounds` with ``fresh=True``, which
+    starts every search); `mu` ``(batch, m)``: the multipliers of the points that wait. A slot
+    whose `ends` are known and at one point is padding: it never runs, and its fields are zeros.
+
+    **Returns:** ``(fields, iterations, carry, waiting, status, coeffs, omega)``: the
+    `point_fields` of the slots that finished in this round (zeros for the others; a leading
+    batch axis on every array), which wait for multipliers, each slot's status (1 waits, 2
+    finished in this round, else 0: the one array the caller reads back every round), and
+    the full coefficients and Ω of the waiting slots' points (zeros for the others). The caller splits them on the host
+    (NumPy views of one transfer per field): splitting them in the program instead (416 slices,
+    one output buffer each) took 0.8 s of its 2.6 s compile.
+    """
     shape = tuple(hb.unknown_shape(system))
 
-    def fields():
-        return point_fields(hb, u, mu, g, ok, hb.full_coeffs(system, u[:-1].reshape(shape), u[-1]), opts.dof)
+    def one(a):
+        u_a, u_b, kind, opts, ends, prev, mu_in = a
+        init, evaluate, needs_mu, update = _search(system, hb, u_a, u_b, kind, opts, ends)
+        nan_mu = jnp.full(n_multipliers(system), jnp.nan + 0j)
+        init = init | dict(wait=jnp.asarray(False), pend=jax.tree.map(jnp.zeros_like, prev["pend"]))
+        c = jax.tree.map(lambda x, y: jnp.where(fresh, x, y), init, prev)
+        was_done = ~fresh & (c["phase"] == _DONE)
+        resumed = update(c, c["pend"], mu_in) | dict(wait=jnp.asarray(False))
+        c = jax.tree.map(lambda x, y: jnp.where(c["wait"], x, y), resumed, c)
 
-    # A padding slot of `_locate_points` (known ends at one point: no bracket) gets zeros, not
-    # a record: a call of 32 padding slots on the light rotor 1.8 → 1.2 ms (a short branch's
-    # call is mostly padding: 27 slots for the first 30 points).
-    pad = ends.known & jnp.all(u_a == u_b)
-    zeros = lambda: jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(fields))
-    return jax.lax.cond(pad, zeros, fields), k
+        def body(c):
+            x = evaluate(c)
+            stop = c | dict(wait=jnp.asarray(True), pend=x)
+            return jax.tree.map(lambda x, y: jnp.where(needs_mu(c), x, y), stop, update(c, x, nan_mu))
 
+        out = jax.lax.while_loop(lambda c: (c["phase"] != _DONE) & ~c["wait"], body, c)
+        u, mu, g, ok, k = _searched(out, opts)
+        finished = (out["phase"] == _DONE) & ~was_done
 
-#: Brackets per call of `_locate_points` (a static shape: one compiled program for any count;
-#: more brackets take more calls). The light rotor's branch has 31 brackets and two peak sides.
-LOCATE_BATCH = 32
+        def fields():
+            return point_fields(hb, u, mu, g, ok, hb.full_coeffs(system, u[:-1].reshape(shape), u[-1]), opts.dof)
+
+        zeros = lambda f: lambda: jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(f))
+        record = jax.lax.cond(finished, fields, zeros(fields))
+        pu = out["pend"]["u"]
+        waiting_coeffs = lambda: hb.full_coeffs(system, pu[:-1].reshape(shape), pu[-1])
+        coeffs = jax.lax.cond(out["wait"], waiting_coeffs, zeros(waiting_coeffs))
+        status = jnp.where(out["wait"], 1, jnp.where(finished, 2, 0))
+        return record, k, out, out["wait"], status, coeffs, jnp.where(out["wait"], pu[-1], 0.0)
+
+    # Only the slots still searching run (all of them in the first round): a round after the
+    # first, with a few period-doubling searches left among 32 slots, costs those alone.
+    batch, nu, n_mu = kind.shape[0], u_a.shape[1], mu.shape[1]
+    coeffs = jax.eval_shape(lambda: hb.full_coeffs(system, jnp.zeros(shape), jnp.ones(())))
+    record = jax.eval_shape(
+        lambda: point_fields(hb, jnp.zeros(nu), jnp.zeros(n_mu, complex), 0.0, True, jnp.zeros(coeffs.shape), opts.dof)
+    )
+    stacked = lambda s: jnp.zeros((batch, *s.shape), s.dtype)
+    idle = (jnp.zeros(batch, bool), jnp.zeros(batch, int), stacked(coeffs), jnp.zeros(batch))
+    # A padding slot (known ends at one point: no bracket) never runs: it is done, with zero
+    # fields, from the first round (a short branch's call is mostly padding).
+    pad = ends.known & jnp.all(u_a == u_b, axis=1)
+    carry = carry | dict(phase=jnp.where(fresh & pad, _DONE, carry["phase"]))
+    active = jnp.where(fresh, ~pad, carry["phase"] != _DONE)
+    (rows,) = jnp.nonzero(active, size=batch, fill_value=0)
+    init = (jax.tree.map(stacked, record), carry["k"], carry, *idle)
+
+    def slot(i, out):  # dynamic slices and updates: a third of the HLO of gathers and scatters
+        j = rows[i]
+        take = lambda x: jax.lax.dynamic_index_in_dim(x, j, keepdims=False)
+        res = one(jax.tree.map(take, (u_a, u_b, kind, opts, ends, carry, mu)))
+        return jax.tree.map(lambda o, r: jax.lax.dynamic_update_index_in_dim(o, r.astype(o.dtype), j, 0), out, res)
+
+    return jax.lax.fori_loop(0, jnp.sum(active), slot, init)
 
 
 @eqx.filter_jit
-def _locate_points(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds):
-    """`_locate_point` for a batch of brackets, one after the other in one program.
-
-    Every array of the arguments but `system` and `hb` has a leading batch axis, `opts`'s
-    included (so that each bracket has its own `omega_tol` and `multipliers`). A batch of one
-    call replaces a call per bracket: on the light rotor's branch (35 calls: 31 brackets, two
-    peak sides, two folds located again) the dispatch and the host's work per call were a
-    third of locating. A slot whose `ends`
-    are known with test values 0 is padding: its loop stops before the first iteration, and
-    a padding slot with both ends at one point gets zero fields (no coefficients computed).
-
-    **Returns:** ``(fields, iterations)``: the slots' `point_fields` stacked (a leading batch
-    axis on every array) and the iterations ``(batch,)``. The caller splits them on the host
-    (NumPy views of one transfer per field, 0.2 ms for a batch): splitting them in the program
-    instead (416 slices, one output buffer each) took 0.8 s of its 2.6 s compile.
-    """
-    system = system.frozen()
-    return jax.lax.map(lambda a: _locate_point(system, hb, *a), (u_a, u_b, kind, opts, ends))
+def _masked_multipliers(system, hb, coeffs, omega, mask, n_steps: int):
+    """`branch_multipliers` (rigid modes removed) of the points ``coeffs[j], omega[j]`` where
+    `mask` ``(B,)`` holds, NaN elsewhere: ``(B, m)``, the masked points computed one after the
+    other (none for the others). `system`: frozen. The program `continuation` computes every
+    multiplier with, the branch's (`B` points at a time) and those its locator waits for."""
+    b = mask.shape[0]
+    (rows,) = jnp.nonzero(mask, size=b, fill_value=0)
+    n = jnp.sum(mask)
+    mu = branch_multipliers(system, hb, lambda k: coeffs[rows[k]], omega[rows], n, n_steps)
+    out = jnp.full(mu.shape, jnp.nan + 0j)
+    return out.at[jnp.where(jnp.arange(b) < n, rows, b)].set(mu, mode="drop")
 
 
 def locate_options(
@@ -506,7 +607,7 @@ def locate_options(
     batch: int | None = None,
 ) -> _LocateOptions:
     """The options of the compiled locator `_locate` (see [`hypoidjax.locate_bifurcation`][]);
-    with `batch`, those of `batch` brackets for `_locate_points` (host arrays with a leading
+    with `batch`, those of `batch` brackets for `_locate_round` (host arrays with a leading
     batch axis; `omega_tol` and `multipliers` may be given per bracket)."""
     if batch is None:
         put = device_array

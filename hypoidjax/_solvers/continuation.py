@@ -13,14 +13,16 @@ a step is at most `max_step_omega`. A step whose predictor would leave ``[omega_
 omega_max]`` is replaced by a final one solved with the border ``e_Ω``, so the branch ends
 exactly at the bound. Below `min_step` the branch ends with a result code, keeping every
 converged point. Every accepted point gets its Floquet multipliers. The whole loop and its
-statistics are one compiled ``lax.while_loop`` over fixed-size buffers; bifurcations are then
-located between neighbouring points by a second, small compiled function
-([`hypoidjax.locate_bifurcation`][]).
+statistics are one compiled ``lax.while_loop`` over fixed-size buffers. The multipliers are
+computed after it by a second program, which holds the only copy of the Floquet propagator;
+bifurcations are then located between neighbouring points by a third (the search of
+[`hypoidjax.locate_bifurcation`][], run in rounds that take their multipliers from the second).
 """
 
 import concurrent.futures
 import dataclasses
 import inspect
+import itertools
 import time
 
 import equinox as eqx
@@ -41,7 +43,9 @@ from .bifurcation import (
     PEAK,
     BifurcationPoint,
     BracketEnds,
-    _locate_points,
+    _blank_rounds,
+    _locate_round,
+    _masked_multipliers,
     bordered_newton,
     branch_tests,
     locate_options,
@@ -305,6 +309,12 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
     Newton with the border ``±e_Ω`` (which pins Ω = `omega_start`), and so is the final point at
     the bound, so one traced corrector serves every point.
 
+    The branch has no multipliers yet (NaN, and no point stable): `_run` computes them with
+    `_masked_multipliers`, the program its locator also takes them from (one copy of the
+    Floquet propagator for both: ch3 R = 16, a cold compile of the three programs 4.8-6.6 s
+    against 8.1-8.8 s for the loop and the locator with a copy each), or, under a
+    transformation (a vmap over systems), with `_branch_multipliers` in the same trace.
+
     **Returns:** ``(branch, frozen)``: the branch and `system.frozen()`, which the locator takes
     instead of the system (freezing the rotor's structure, a spectrum included, cost about
     2 ms of each locator call, as much as its iterations)."""
@@ -408,7 +418,7 @@ def _continue(system, hb, omega_min, omega_max, omega_start, x0, direction, opts
     st = jax.lax.while_loop(lambda st: ~st["done"], body, state)
     u = st["bufs"]["u"]
     coeffs = _valid_rows(lambda r: hb.full_coeffs(system, r[:-1].reshape(shape), r[-1]), u, st["i"])
-    bufs = st["bufs"] | dict(coeffs=coeffs, mu=_branch_multipliers(system, hb, coeffs, u[:, -1], st["i"], n_mu, opts))
+    bufs = st["bufs"] | dict(coeffs=coeffs, mu=jnp.full((p, n_mu), jnp.nan + 0j))
     return _statistics(hb, st["i"], bufs, st["result"], opts), system
 
 
@@ -431,18 +441,43 @@ def _valid_rows(fn, rows, n):
     return _in_chunks(n, p, update, out, _ROW_CHUNK)
 
 
-def _branch_multipliers(system, hb, coeffs, omega, n, n_mu, opts: _Options):
-    """Floquet multipliers ``(P, m)`` of the first `n` accepted points (NaN without stability).
-
-    Computed after the continuation loop by `branch_multipliers`, in loops of their own: the
-    same monodromy ran about 1.8x slower inside the loop's accept branch (an XLA conditional)
-    than at the top level of a loop body, and nothing in the step control needs it. On a
-    rotor with a constant-stiffness mesh the points that stay in contact share one
-    eigendecomposition there.
-    """
-    if not opts.stability:
-        return jnp.full((opts.max_points, n_mu), jnp.nan + 0j)
+def _branch_multipliers(system, hb, coeffs, omega, n, opts: _Options):
+    """Floquet multipliers ``(P, m)`` of the first `n` accepted points, in a trace (a vmap over
+    systems): `branch_multipliers` after the continuation loop, in loops of their own (the
+    same monodromy ran about 1.8x slower inside the loop's accept branch, an XLA conditional,
+    than at the top level of a loop body, and nothing in the step control needs it)."""
     return branch_multipliers(system, hb, lambda k: coeffs[k], omega, n, opts.floquet_steps)
+
+
+def _host_multipliers(system, branch: "Branch", opts: _Options, fn=None):
+    """The branch's multipliers ``(P, m)`` (NumPy; NaN past its points) by `_masked_multipliers`
+    (or `fn`, its compiled program), `LOCATE_BATCH` points a call: on a rotor with a
+    constant-stiffness mesh the points of a call that stay in contact share one
+    eigendecomposition (`branch_multipliers`)."""
+    fn = _masked_multipliers if fn is None else fn
+    n, hb = int(branch.n_points), branch.hb
+    coeffs, omega = np.asarray(branch.coeffs), np.asarray(branch.omega)
+    mu = np.full((coeffs.shape[0], n_multipliers(system)), np.nan + 0j)
+    calls = []
+    for c in range(0, n, LOCATE_BATCH):  # every call dispatched before the first result is read
+        m = min(LOCATE_BATCH, n - c)
+        cc, oo = np.zeros((LOCATE_BATCH, *coeffs.shape[1:])), np.ones(LOCATE_BATCH)
+        cc[:m], oo[:m] = coeffs[c : c + m], omega[c : c + m]
+        calls.append((c, m, fn(system, hb, cc, oo, np.arange(LOCATE_BATCH) < m, opts.floquet_steps)))
+    for c, m, out in calls:
+        mu[c : c + m] = np.asarray(out)[:m]
+    return mu
+
+
+def _with_multipliers(branch: "Branch", mu, opts: _Options) -> "Branch":
+    """`branch` with the multipliers `mu` ``(P, m)`` (NumPy from `_host_multipliers`, or traced)
+    and the stability they give."""
+    if isinstance(mu, np.ndarray):
+        stable = (np.abs(mu[:, 0]) <= 1 + float(opts.stable_tol)) & np.asarray(branch.valid)
+        mu, stable = device_array(mu, complex), device_array(stable, bool)
+    else:
+        stable = (jnp.abs(mu[:, 0]) <= 1 + opts.stable_tol) & branch.valid
+    return eqx.tree_at(lambda b: (b.multipliers, b.stable), branch, (mu, stable))
 
 
 def _statistics(hb, n, bufs, result, opts: _Options) -> Branch:
@@ -451,7 +486,7 @@ def _statistics(hb, n, bufs, result, opts: _Options) -> Branch:
     u, coeffs = bufs["u"], bufs["coeffs"]
     stats = _valid_rows(lambda c: jnp.stack(signal_statistics(hb, c, opts.dof)), coeffs, n).T
     mu = bufs["mu"]
-    stable = jnp.where(opts.stability, jnp.abs(mu[:, 0]) <= 1 + opts.stable_tol, False) & valid
+    stable = jnp.zeros(p, bool)  # `_with_multipliers` sets it (with stability)
     return Branch(
         omega=u[:, -1],
         coeffs=coeffs,
@@ -590,6 +625,9 @@ def _fold_neighbours(brackets: list, omega, merge: float) -> set[int]:
 #: less than `omega_tol`); those the merge keeps are then located again to `omega_tol`.
 _COARSE_OMEGA_TOL = 1e-6
 
+#: Passes of a search at most (the locator's `max_iterations`, two ends and a last pass).
+_LOCATE_ROUNDS = 64
+
 
 def _locate_opts(hb, opts: _Options, omega_tol, multipliers=True):
     """The options of `LOCATE_BATCH` brackets (`omega_tol`, `multipliers`: per bracket or one for all)."""
@@ -600,8 +638,13 @@ def _locate_opts(hb, opts: _Options, omega_tol, multipliers=True):
     )  # fmt: skip
 
 
-def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_merge: float, locate_fn=None) -> Branch:
-    """Locate every bracketed bifurcation and the RMS peak; label the points after them."""
+def _locate_all(
+    system, branch: Branch, opts: _Options, omega_tol: float, fold_merge: float, locate_fn=None, multipliers_fn=None
+) -> Branch:
+    """Locate every bracketed bifurcation and the RMS peak; label the points after them.
+
+    `locate_fn`, `multipliers_fn`: the compiled `_locate_round` and `_masked_multipliers`
+    (default: those functions)."""
     hb = branch.hb
     n = int(branch.n_points)
     if n == 0:
@@ -610,7 +653,9 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
     omega = np.asarray(branch.omega)[:n]
     u = np.concatenate([unknowns, omega[:, None]], axis=1)
     coarse_tol = max(omega_tol, _COARSE_OMEGA_TOL)
-    fn = _locate_points if locate_fn is None else locate_fn
+    fn = _locate_round if locate_fn is None else locate_fn
+    mfn = _masked_multipliers if multipliers_fn is None else multipliers_fn
+    n_mu = n_multipliers(system)
     mu = np.asarray(branch.multipliers)[:n]
     domega_ds = np.asarray(branch.domega_ds)[:n]
     tests = branch_tests(mu, domega_ds)  # the brackets' signs and their ends' test values
@@ -621,7 +666,8 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
         fold, period-doubling or Neimark-Sacker bracket are the branch's points, whose test
         values and multipliers the branch holds; a peak's RMS slope is evaluated at its ends.
         A coarse fold only decides a merge (the folds kept are located again): located to
-        `coarse_tol`, without multipliers."""
+        `coarse_tol`, without multipliers. Each call runs in rounds (`_locate_round`): the
+        multipliers its searches wait for are computed between them (`_masked_multipliers`)."""
         out = []
         for c in range(0, len(requests), LOCATE_BATCH):
             chunk = requests[c : c + LOCATE_BATCH]
@@ -630,18 +676,31 @@ def _locate_all(system, branch: Branch, opts: _Options, omega_tol: float, fold_m
             k = np.array([KINDS.index(r[2]) for r in chunk] + [KINDS.index("fold")] * pad)
             coarse = np.array([r[3] for r in chunk] + [False] * pad)
             real = np.arange(LOCATE_BATCH) < len(chunk)
-            # Padding: known ends with test values 0 and no multipliers stop before any iteration.
+            # Padding: known ends at one point (a = b = 0), which the rounds skip.
             known = (k != PEAK) & real
             ab = np.stack([a, b], 1)
             g = np.where(known[:, None], tests[ab, np.minimum(k, PEAK - 1)[:, None]], 0.0)
             ends = BracketEnds(g, mu[ab], known | ~real)
             batch = _locate_opts(hb, opts, np.where(coarse, coarse_tol, omega_tol), ~coarse & real)
-            fields, _ = fn(system, hb, u[a], u[b], k, batch, ends)
-            host = {name: np.asarray(x) for name, x in fields.items()}
-            out += [
-                BifurcationPoint(kind=r[2], index=r[1], **{f: x[j, ...] for f, x in host.items()})
-                for j, r in enumerate(chunk)
-            ]
+            bracket = (u[a], u[b], k, batch, ends)
+            carry, mu_in = _blank_rounds(LOCATE_BATCH, u.shape[1], n_mu), np.full((LOCATE_BATCH, n_mu), np.nan + 0j)
+            records = [None] * LOCATE_BATCH
+            for rounds in itertools.count():
+                fields, _, carry, waiting, status, w_coeffs, w_omega = fn(
+                    system, hb, *bracket, carry, mu_in, np.asarray(rounds == 0)
+                )
+                status = np.asarray(status)  # the round's one transfer: 1 waits, 2 finished
+                done = np.flatnonzero(status == 2)
+                if done.size:
+                    host = {name: np.asarray(x) for name, x in fields.items()}
+                    for j in done:
+                        records[j] = {f: x[j, ...] for f, x in host.items()}
+                if not (status == 1).any():
+                    break
+                if rounds > 2 * _LOCATE_ROUNDS:  # each search waits once per pass at most
+                    raise RuntimeError(f"the bifurcation locator did not finish in {rounds} rounds")
+                mu_in = mfn(system, hb, w_coeffs, w_omega, waiting, opts.floquet_steps)
+            out += [BifurcationPoint(kind=r[2], index=r[1], **records[j]) for j, r in enumerate(chunk)]
         return out
 
     brackets = _brackets(branch, opts.stability, tests)
@@ -832,22 +891,19 @@ def continuation(
 def timed_continuation(system: AbstractSystem, omega_min: float, omega_max: float, **kwargs) -> tuple[Branch, dict]:
     """[`hypoidjax.continuation`][] with its compile and solve times measured separately.
 
-    The compiled loop and the bifurcation locator are lowered and compiled ahead of time,
-    then run once: nothing is solved twice. With the persistent cache
+    The three programs (the loop, the multipliers and the locator's round) are lowered and
+    compiled ahead of time, then run: nothing is solved twice. With the persistent cache
     ([`hypoidjax.enable_compilation_cache`][]) `compile_s` is the time to read the entries back.
-    The locator is compiled (or read back) in a thread beside the loop's program (XLA releases
-    the GIL); `compile_s` counts both in full, so `compile_s + solve_s` exceeds the wall time
-    by `overlap_s`. Both at once against one after the other, cold, in process, on 2 cores
-    (alternating runs): ch3 R = 16 12.3-13.8 s against 15.7-16.6 s; the light rotor 23.5-37.1 s
-    against 24.5-38.0 s (equal within the noise); stored programs read back 0.20 s against
-    0.43 s. (Before the locator's program was halved and XLA's fusion emitters were turned off,
-    both at once was slower: 17.8 s against 12.8 s for ch3, 62 s against 33 s for the rotor.)
+    The multipliers' and the locator's programs are compiled (or read back) in two threads
+    beside the loop's (XLA releases the GIL); `compile_s` counts all three in full, so
+    `compile_s + solve_s` exceeds the wall time by `overlap_s`.
 
     **Arguments:** as [`hypoidjax.continuation`][].
 
     **Returns:** ``(branch, {"compile_s": ..., "solve_s": ..., "locate_s": ..., "overlap_s": ...})``;
-    `solve_s` includes `locate_s` (locating the bifurcations after the loop); `overlap_s` is the
-    part of the locator's compile (or read) that ran beside the loop's.
+    `solve_s` includes the multipliers and `locate_s` (locating the bifurcations after them);
+    `overlap_s` is the part of the other two programs' compile (or read) that ran beside the
+    loop's.
     """
     bound = inspect.signature(continuation).bind(system, omega_min, omega_max, **kwargs)
     bound.apply_defaults()
@@ -856,13 +912,24 @@ def timed_continuation(system: AbstractSystem, omega_min: float, omega_max: floa
 
 
 def _locator_args(system, args, opts: _Options, omega_tol: float) -> tuple:
-    """The arguments the bifurcation locator of this branch is compiled for (a batch of
-    `LOCATE_BATCH` brackets)."""
+    """The arguments the bifurcation locator's round `_locate_round` of this branch is compiled
+    for (a batch of `LOCATE_BATCH` brackets)."""
     hb = args[1]
     batch = lambda x: np.broadcast_to(np.asarray(x), (LOCATE_BATCH, *np.shape(x)))
-    u = np.zeros((LOCATE_BATCH, args[5].size + 1))
+    nu = args[5].size + 1
+    u = np.zeros((LOCATE_BATCH, nu))
     ends = jax.tree_util.tree_map(batch, unknown_ends(system))
-    return (_frozen_like(system), hb, *jax.device_put((u, u, batch(0), _locate_opts(hb, opts, omega_tol), ends)))
+    n_mu = n_multipliers(system)
+    rounds = (_blank_rounds(LOCATE_BATCH, nu, n_mu), np.zeros((LOCATE_BATCH, n_mu), complex), np.asarray(True))
+    brackets = jax.device_put((u, u, batch(0), _locate_opts(hb, opts, omega_tol), ends))
+    return (_frozen_like(system), hb, *brackets, *rounds)
+
+
+def _multipliers_args(system, args, opts: _Options) -> tuple:
+    """The arguments `_masked_multipliers` is compiled for (`LOCATE_BATCH` points)."""
+    hb = args[1]
+    coeffs = np.zeros((LOCATE_BATCH, *jax.eval_shape(hb.full_coeffs, system, args[5], args[4]).shape))
+    return (_frozen_like(system), hb, coeffs, np.ones(LOCATE_BATCH), np.ones(LOCATE_BATCH, bool), opts.floquet_steps)
 
 
 def _frozen_like(system):
@@ -873,40 +940,58 @@ def _frozen_like(system):
     return jax.tree_util.tree_map(zeros, shapes)
 
 
-def _timed_locator(largs: tuple):
-    """The compiled bifurcation locator for arguments `largs` and the seconds it took to get it
-    (compiled, or read back from the store: a deserialisation in XLA, 0.2-1.3 s on this CPU for
-    these programs; both release the GIL)."""
+def _timed_program(fn, fargs: tuple, name: str):
+    """The compiled `fn` for arguments `fargs` and the seconds it took to get it (compiled, or
+    read back from the store: a deserialisation in XLA, 0.2-1.3 s on this CPU for these
+    programs; both release the GIL)."""
     t0 = time.perf_counter()
-    fn, _ = compiled_program(_locate_points, largs, "locate")
-    return fn, time.perf_counter() - t0
+    compiled, _ = compiled_program(fn, fargs, name)
+    return compiled, time.perf_counter() - t0
 
 
 def _run(p: dict, times: dict | None) -> Branch:
-    """Validate, run the compiled loop, locate; with `times`, compile ahead of time and time it."""
+    """Validate, run the compiled loop, compute the multipliers, locate; with `times`, compile
+    the three programs ahead of time (the locator's round and the multipliers in threads
+    beside the loop's) and time them."""
     system = p["system"]
     finish = {k: p.pop(k) for k in ("locate", "omega_tol", "fold_merge", "throw")}
     args, opts = _prepare(**p)
-    locate_fn = None
+    locate_fn = multipliers_fn = None
+    traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args))
     if times is None:
         branch, frozen = _continue(*args, opts)
     else:
         t0 = time.perf_counter()
-        with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="hypoidjax-locator") as pool:
-            largs = _locator_args(system, args, opts, finish["omega_tol"])
-            pending = pool.submit(_timed_locator, largs) if finish["locate"] else None
+        with concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="hypoidjax-compile") as pool:
+            pending = []
+            if opts.stability:
+                margs = _multipliers_args(system, args, opts)
+                pending.append(pool.submit(_timed_program, _masked_multipliers, margs, "multipliers"))
+            if finish["locate"]:
+                largs = _locator_args(system, args, opts, finish["omega_tol"])
+                pending.append(pool.submit(_timed_program, _locate_round, largs, "locate"))
             loop, _ = compiled_program(_continue, (*args, opts), "continue")
             t1 = time.perf_counter()
             branch, frozen = jax.block_until_ready(loop(*args, opts))
             t2 = time.perf_counter()
-            locate_fn, locator_s = pending.result() if pending is not None else (None, 0.0)
+            done = [f.result() for f in pending]
         t2b = time.perf_counter()
+        side_s = sum(s for _, s in done)
+        multipliers_fn = done[0][0] if opts.stability else None
+        locate_fn = done[-1][0] if finish["locate"] else None
+    if opts.stability:
+        if traced:
+            mu = _branch_multipliers(frozen, args[1], branch.coeffs, branch.omega, branch.n_points, opts)
+        else:
+            mu = _host_multipliers(frozen, branch, opts, multipliers_fn)
+        branch = _with_multipliers(branch, mu, opts)
+    t_mu = time.perf_counter()
     if finish["locate"]:
-        branch = _locate_all(frozen, branch, opts, finish["omega_tol"], finish["fold_merge"], locate_fn)
+        branch = _locate_all(frozen, branch, opts, finish["omega_tol"], finish["fold_merge"], locate_fn, multipliers_fn)
     if times is not None:
         t3 = time.perf_counter()
-        overlap = max(0.0, locator_s - (t2b - t2))  # the locator's time beside the loop's compile and run
-        times.update(compile_s=t1 - t0 + locator_s, solve_s=t3 - t1 - (t2b - t2), locate_s=t3 - t2b, overlap_s=overlap)
+        overlap = max(0.0, side_s - (t2b - t2))  # the side programs' time beside the loop's compile and run
+        times.update(compile_s=t1 - t0 + side_s, solve_s=t3 - t1 - (t2b - t2), locate_s=t3 - t_mu, overlap_s=overlap)
     if finish["throw"]:
         branch = branch.result.error_if(branch, branch.result != RESULTS.successful)
     return branch

@@ -592,14 +592,15 @@ def _saltation_rank_one(vm, hb, coeffs, omega, tc, k, has, g_before):
     eps = 1e-7
     y = jnp.concatenate([q, v], axis=-1)
     dy = jnp.concatenate([nrm, jnp.zeros_like(nrm)], axis=-1) * eps
-    vf = jax.vmap(vm.vector_field, in_axes=(0, 0, None))
-
-    def across(scale):  # f(y - s dy) - f(y + s dy) = jump + s (J⁺ + J⁻) dy (+ O(s²) if curved)
-        return vf(tc, y - scale * side[:, None] * dy, omega) - vf(tc, y + scale * side[:, None] * dy, omega)
-
+    # f(y - s dy) - f(y + s dy) = jump + s (J⁺ + J⁻) dy (+ O(s²) if curved), at s = 1 and 2;
+    # the four fields in one vmapped evaluation (one copy of the force in the program: four
+    # copies were 900 of the monodromy's 3.9k lines of HLO on the pair).
+    offsets = jnp.asarray([1.0, -1.0, 2.0, -2.0])[:, None, None] * (side[:, None] * dy)[None]
+    vf = jax.vmap(jax.vmap(vm.vector_field, in_axes=(0, 0, None)), in_axes=(None, 0, None))
+    f = vf(tc, y[None] - offsets, omega)
     # Richardson: the jump without the field's own change over the offsets, which a crossing
     # slow in g (near grazing, a small denominator below) would otherwise amplify.
-    jump = 2 * across(1.0) - across(2.0)
+    jump = 2 * (f[0] - f[1]) - (f[2] - f[3])
     dgdy = jnp.concatenate([grad, jnp.zeros_like(grad)], axis=-1)
     denom = jnp.sum(grad * v, axis=-1) + g_t
     denom = jnp.where(jnp.abs(denom) < 1e-12, jnp.where(denom < 0, -1e-12, 1e-12), denom)
