@@ -34,7 +34,7 @@ def test_frf_cli_writes_branch_plot_and_record_solving_once(tmp_path, monkeypatc
         assert key in rec
     assert rec["model"]["Tp"] == 0.3 and rec["harmonics"] == 8 and rec["points"] == len(rows) - 1
     assert rec["derived"]["model.Tg"].startswith("eta * Tp")
-    assert rec["compile_seconds"] >= 0 and rec["solve_seconds"] > 0
+    assert rec["compile_seconds"] >= rec["compile_wall_seconds"] >= 0 and rec["solve_seconds"] > 0
     assert isinstance(rec["compilation_cache"]["enabled"], bool) and rec["compilation_cache"]["message"]
     assert rec["bifurcations"] and all({"kind", "omega", "index"} <= set(p) for p in rec["bifurcations"])
     labelled = {r[7] for r in rows[1:]} - {""}

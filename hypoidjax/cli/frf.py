@@ -177,9 +177,12 @@ def run_frf(spec: str, out, *, given: dict | None = None, cache: dict | None = N
         "omega_max": s["omega_max"],
         "points": len(branch),
         "compile_seconds": timing["compile_s"],
+        # the wall time the compiles took: the multipliers' and the locator's programs are
+        # compiled in threads beside the loop's (`compile_seconds` counts all three in full)
+        "compile_wall_seconds": timing["compile_s"] - timing.get("overlap_s", 0.0),
         "solve_seconds": timing["solve_s"],
         "locate_seconds": timing.get("locate_s"),
-        # seconds of the locator's compile that ran beside the loop (counted in both)
+        # seconds of the other programs' compiles that ran beside the loop's (counted in both)
         "overlap_seconds": timing.get("overlap_s"),
         "compilation_cache": cache_record(cache),
         "result": branch.result_message(),
@@ -220,7 +223,7 @@ def _cmd(args) -> int:
     rec = run_frf(args.config, args.out, given=given, cache=args.cache, progress=say)
     print(
         f"frf {args.config}: {rec['points']} points, result {rec['result']}, "
-        f"compile {rec['compile_seconds']:.2f} s, solve {rec['solve_seconds']:.3f} s; wrote {args.out}"
+        f"compile {rec['compile_wall_seconds']:.2f} s, solve {rec['solve_seconds']:.3f} s; wrote {args.out}"
     )
     if rec.get("floquet_unresolved_omega"):
         print(
