@@ -514,11 +514,11 @@ def _locate_round(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: Bracke
     starts every search); `mu` ``(batch, m)``: the multipliers of the points that wait. A slot
     whose `ends` are known and at one point is padding: it never runs, and its fields are zeros.
 
-    **Returns:** ``(fields, iterations, carry, waiting, status, coeffs, omega)``: the
-    `point_fields` of the slots that finished in this round (zeros for the others; a leading
-    batch axis on every array), which wait for multipliers, each slot's status (1 waits, 2
-    finished in this round, else 0: the one array the caller reads back every round), and
-    the full coefficients and Ω of the waiting slots' points (zeros for the others). The caller splits them on the host
+    **Returns:** ``(fields, iterations, carry, status, coeffs, omega)``: the `point_fields` of
+    the slots that finished in this round (zeros for the others; a leading batch axis on every
+    array), each slot's status (1 waits for multipliers, 2 finished in this round, else 0: the
+    one array the caller reads back every round), and the full coefficients and Ω of the
+    waiting slots' points (zeros for the others). The caller splits the fields on the host
     (NumPy views of one transfer per field): splitting them in the program instead (416 slices,
     one output buffer each) took 0.8 s of its 2.6 s compile.
     """
@@ -552,17 +552,17 @@ def _locate_round(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: Bracke
         waiting_coeffs = lambda: hb.full_coeffs(system, pu[:-1].reshape(shape), pu[-1])
         coeffs = jax.lax.cond(out["wait"], waiting_coeffs, zeros(waiting_coeffs))
         status = jnp.where(out["wait"], 1, jnp.where(finished, 2, 0))
-        return record, k, out, out["wait"], status, coeffs, jnp.where(out["wait"], pu[-1], 0.0)
+        return record, k, out, status, coeffs, jnp.where(out["wait"], pu[-1], 0.0)
 
     # Only the slots still searching run (all of them in the first round): a round after the
-    # first, with a few period-doubling searches left among 32 slots, costs those alone.
+    # first, with a few period-doubling searches left among 64 slots, costs those alone.
     batch, nu, n_mu = kind.shape[0], u_a.shape[1], mu.shape[1]
     coeffs = jax.eval_shape(lambda: hb.full_coeffs(system, jnp.zeros(shape), jnp.ones(())))
     record = jax.eval_shape(
         lambda: point_fields(hb, jnp.zeros(nu), jnp.zeros(n_mu, complex), 0.0, True, jnp.zeros(coeffs.shape), opts.dof)
     )
     stacked = lambda s: jnp.zeros((batch, *s.shape), s.dtype)
-    idle = (jnp.zeros(batch, bool), jnp.zeros(batch, int), stacked(coeffs), jnp.zeros(batch))
+    idle = (jnp.zeros(batch, int), stacked(coeffs), jnp.zeros(batch))
     # A padding slot (known ends at one point: no bracket) never runs: it is done, with zero
     # fields, from the first round (a short branch's call is mostly padding).
     pad = ends.known & jnp.all(u_a == u_b, axis=1)

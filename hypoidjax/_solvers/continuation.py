@@ -686,7 +686,7 @@ def _locate_all(
             carry, mu_in = _blank_rounds(LOCATE_BATCH, u.shape[1], n_mu), np.full((LOCATE_BATCH, n_mu), np.nan + 0j)
             records = [None] * LOCATE_BATCH
             for rounds in itertools.count():
-                fields, _, carry, waiting, status, w_coeffs, w_omega = fn(
+                fields, _, carry, status, w_coeffs, w_omega = fn(
                     system, hb, *bracket, carry, mu_in, np.asarray(rounds == 0)
                 )
                 status = np.asarray(status)  # the round's one transfer: 1 waits, 2 finished
@@ -695,7 +695,8 @@ def _locate_all(
                     host = {name: np.asarray(x) for name, x in fields.items()}
                     for j in done:
                         records[j] = {f: x[j, ...] for f, x in host.items()}
-                if not (status == 1).any():
+                waiting = status == 1
+                if not waiting.any():
                     break
                 if rounds > 2 * _LOCATE_ROUNDS:  # each search waits once per pass at most
                     raise RuntimeError(f"the bifurcation locator did not finish in {rounds} rounds")
@@ -963,22 +964,21 @@ def _run(p: dict, times: dict | None) -> Branch:
     else:
         t0 = time.perf_counter()
         with concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="hypoidjax-compile") as pool:
-            pending = []
+            pending = {}
             if opts.stability:
                 margs = _multipliers_args(system, args, opts)
-                pending.append(pool.submit(_timed_program, _masked_multipliers, margs, "multipliers"))
+                pending["multipliers"] = pool.submit(_timed_program, _masked_multipliers, margs, "multipliers")
             if finish["locate"]:
                 largs = _locator_args(system, args, opts, finish["omega_tol"])
-                pending.append(pool.submit(_timed_program, _locate_round, largs, "locate"))
+                pending["locate"] = pool.submit(_timed_program, _locate_round, largs, "locate")
             loop, _ = compiled_program(_continue, (*args, opts), "continue")
             t1 = time.perf_counter()
             branch, frozen = jax.block_until_ready(loop(*args, opts))
             t2 = time.perf_counter()
-            done = [f.result() for f in pending]
+            done = {name: f.result() for name, f in pending.items()}
         t2b = time.perf_counter()
-        side_s = sum(s for _, s in done)
-        multipliers_fn = done[0][0] if opts.stability else None
-        locate_fn = done[-1][0] if finish["locate"] else None
+        side_s = sum(s for _, s in done.values())
+        multipliers_fn, locate_fn = (done[name][0] if name in done else None for name in ("multipliers", "locate"))
     if opts.stability:
         if traced:
             mu = _branch_multipliers(frozen, args[1], branch.coeffs, branch.omega, branch.n_points, opts)
