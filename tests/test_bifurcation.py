@@ -191,6 +191,50 @@ def test_baseline_folds_once_and_segments_end_at_located_points(baseline):
     assert ends <= located | {0.2, 2.5}
 
 
+def _golden_extremum(system, hb, u_a, u_b, rising: bool, tol: float = 1e-13) -> float:
+    """Ω's extremum on the curve between two branch points, by golden section on the corrected
+    points ``d · (u - u_a) = s`` (``d`` the chord): independent of the locator's test function,
+    its steps and its stopping rule, and blind to whether Ω is smooth or has a corner there."""
+    from hypoidjax._solvers.bifurcation import bordered_newton
+
+    frozen, shape = system.frozen(), tuple(hb.unknown_shape(system))
+    length = float(np.linalg.norm(u_b - u_a))
+    d = jnp.asarray((u_b - u_a) / length)
+    at = jax.jit(lambda s: bordered_newton(frozen, hb, shape, u_a + s * d, d, 1e-10, 40)[0][-1])
+    f = (lambda s: -float(at(s))) if rising else (lambda s: float(at(s)))
+    g = (np.sqrt(5) - 1) / 2
+    lo, hi = 0.0, length
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1, f2 = f(x1), f(x2)
+    while hi - lo > tol:
+        if f1 < f2:
+            hi, x2, f2 = x2, x1, f1
+            x1 = hi - g * (hi - lo)
+            f1 = f(x1)
+        else:
+            lo, x1, f1 = x1, x2, f2
+            x2 = lo + g * (hi - lo)
+            f2 = f(x2)
+    return abs(min(f1, f2))
+
+
+def test_baseline_folds_at_corners_are_located_to_omega_tol(baseline):
+    """The baseline's folds are corners of the AFT branch (a sample crossing the backlash's kink:
+    the tangent's Ω-component jumps, 4.9e-3 to -1.6e-3 at the lower impact fold, and never
+    vanishes). Located by the corner steps to within `omega_tol` = 1e-9 of Ω's extremum on the
+    curve by golden section; regula falsi's bracket, closed in Ω but only to sqrt(omega_tol)
+    in s, left them up to 2.1e-9 (R = 16) and 5.8e-9 (the light rotor) from it."""
+    system, b = baseline
+    n = len(b)
+    u = np.concatenate([np.asarray(b.unknowns)[:n], np.asarray(b.omega)[:n, None]], axis=1)
+    slope = np.asarray(b.domega_ds)
+    for p in b.bifurcations("fold"):
+        i = p.index
+        assert np.sign(slope[i - 1]) != np.sign(slope[i])
+        w = _golden_extremum(system, b.hb, jnp.asarray(u[i - 1]), jnp.asarray(u[i]), rising=slope[i - 1] > 0)
+        assert bool(p.converged) and abs(float(p.omega) - w) < 1e-9, (i, float(p.omega) - w)
+
+
 def test_folds_located_coarsely_first_give_the_points_of_locating_each_fully(monkeypatch):
     """Folds that may merge are located to 1e-6 first and again to `omega_tol` only if kept: the
     kept points are bit for bit those of locating every fold to `omega_tol` (the TE 0.225 pair

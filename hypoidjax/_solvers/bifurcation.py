@@ -21,6 +21,18 @@ trial point is corrected back onto the curve by a bordered Newton in the plane
 1e-9) and its ``s``-width below ``sqrt(omega_tol)`` (at a fold Ω is stationary in ``s``), so
 the located Ω is within about `omega_tol` of the zero of the discretisation's test function.
 
+The fold and RMS-peak test functions are the rates of Ω and of the RMS along the curve, and
+on an AFT branch they often jump across zero instead of crossing it: a corner of the branch,
+where a sample crosses a kink of the force (the baseline's folds are such corners). Regula
+falsi converges only linearly there, and a bracket closed in Ω can still sit below the
+corner's Ω by the slope times its width. An iterate whose test value stays within a quarter of
+the value of the end it replaces marks such a jump; the next iterates are corner steps
+(`_corner_trial`): the meeting point of the two ends' tangent lines, moved past it by an
+estimate of its error so that both ends close in, and the bracket closes when its width in
+``s`` is also below `omega_tol` over Ω's rate (ch3 R = 16: the folds and the peak in 47
+iterations instead of 109, within 2.5e-10 of Ω's extremum on the curve by golden section,
+where regula falsi was up to 2.1e-9 from it).
+
 [`hypoidjax.fold_system`][] and [`hypoidjax.period_doubling_system`][] are the minimally augmented
 defining systems ``G(u) = [R(x, Ω); g(u)]`` of the located points (``g`` the bordered-matrix
 test function), square and regular at a simple fold / period doubling: pure functions of
@@ -264,11 +276,22 @@ def unknown_ends(system) -> BracketEnds:
     return BracketEnds(np.zeros(2), np.full((2, m), np.nan + 0j), np.asarray(False))
 
 
-def _closed(sa, wa, sb, wb, opts):
-    """Whether the bracket locates Ω to `omega_tol`: its Ω-width is below that and, because
-    Ω is stationary in ``s`` at a fold (both ends can share an Ω far from the zero), its
-    width in ``s`` is below ``sqrt(omega_tol)`` (Ω then errs by ``κ s² / 2``)."""
-    return (jnp.abs(wb - wa) <= opts.omega_tol) & (sb - sa <= jnp.sqrt(opts.omega_tol))
+def _resolution(c, kind, opts):
+    """The bracket width in ``s`` that locates Ω to `omega_tol`: ``sqrt(omega_tol)`` at a
+    smooth zero (Ω is stationary in ``s`` at a fold and errs by ``κ s² / 2``); at a jump of the
+    test function (``c["corner"]``), also `omega_tol` over Ω's rate in ``s`` (both ends can
+    share an Ω below a corner's: Ω errs by the rate times the width)."""
+    rate = jnp.where(
+        kind == FOLD, jnp.maximum(jnp.abs(c["ma"]), jnp.abs(c["mb"])), jnp.abs(c["wb"] - c["wa"]) / (c["sb"] - c["sa"])
+    )
+    root = jnp.sqrt(opts.omega_tol)
+    return jnp.where(c["corner"], jnp.minimum(root, opts.omega_tol / jnp.maximum(rate, 1e-300)), root)
+
+
+def _closed(c, kind, opts):
+    """Whether the bracket of the search state `c` locates Ω to `omega_tol`: its Ω-width is
+    below that and its width in ``s`` below `_resolution`."""
+    return (jnp.abs(c["wb"] - c["wa"]) <= opts.omega_tol) & (c["sb"] - c["sa"] <= _resolution(c, kind, opts))
 
 
 def _opposite(ga, gb):
@@ -279,10 +302,53 @@ def _opposite(ga, gb):
 #: Phases of `_locate`'s loop: the bracket's two ends, regula falsi, the multipliers at the end.
 _END_A, _END_B, _FALSI, _FINAL, _DONE = range(5)
 
+#: A fold's or peak's iterate whose slope is within this fraction of the slope of the end it
+#: replaces marks a jump of the test function: the next iterate is a corner step (`_corner_trial`).
+_JUMP_RATIO = 0.25
+
+
+def _corner(c):
+    """Where the tangent lines of F at the bracket's two ends meet, ``F = f_a + m_a (s - s_a)``
+    and ``F = f_b + m_b (s - s_b)`` (F: Ω at a fold, the RMS at a peak; m its slope in s): the
+    corner of F where its slope, the test function, jumps across the zero (a kink of the
+    branch, where a harmonic-balance sample crosses a kink of the force). Exact for a corner
+    between two straight pieces, second order in the distance otherwise. The middle of the
+    bracket where the lines do not meet; the nearer end where they meet outside it."""
+    sa, sb, ma, mb = c["sa"], c["sb"], c["ma"], c["mb"]
+    sc = (c["fb"] - c["fa"] + ma * sa - mb * sb) / (ma - mb)
+    return jnp.where(jnp.isfinite(sc), jnp.clip(sc, sa, sb), 0.5 * (sa + sb))
+
+
+def _corner_trial(c, kind, opts):
+    """The next iterate at a jump of the test function: the corner `_corner`, moved by an
+    estimate δ of its error away from the last iterate (towards the end not replaced last), so
+    that both ends close in on the corner; regula falsi, or the corner alone, leaves one end far
+    from it. δ is twice the corner's change since the last corner step; where the far end's
+    tangent line is the likely error (the first corner step, the same end replaced twice, the
+    lines meeting outside the bracket), at least a tenth of the far end's distance from the
+    corner, as that line's error is quadratic in it; at least a quarter of the resolution
+    `_closed` asks for. Bisection where two corner steps did not halve the bracket (unless the
+    far end is to be moved)."""
+    sa, sb = c["sa"], c["sb"]
+    width = sb - sa
+    sc = _corner(c)
+    toward = jnp.where(c["side"] == 1, -1.0, 1.0)  # side 1: the last iterate replaced the end b
+    far = jnp.where(toward < 0, sa, sb)
+    resolution = _resolution(c | dict(corner=jnp.asarray(True)), kind, opts)
+    change = jnp.where(jnp.isfinite(c["est"]), 2 * jnp.abs(sc - c["est"]), 0.0)
+    # The far end's line errs most: the first corner step, the same end replaced twice, or the
+    # lines meeting outside the bracket (at the near end).
+    stale = ~jnp.isfinite(c["est"]) | (c["side"] == c["side2"]) | (sc <= sa) | (sc >= sb)
+    delta = jnp.maximum(jnp.where(stale, jnp.maximum(change, 0.1 * jnp.abs(far - sc)), change), 0.25 * resolution)
+    s = sc + toward * delta
+    s = jnp.where((s > sa) & (s < sb), s, 0.5 * (sc + far))
+    return jnp.where((width > 0.5 * c["l2"]) & ~stale, 0.5 * (sa + sb), s)
+
 
 def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds | None):
     """The pieces of the regula-falsi (Illinois) search on test function `kind` between two
-    points of the curve, on a frozen `system`: ``(init, evaluate, needs_mu, update)``.
+    points of the curve, with corner steps (`_corner_trial`) where a fold's or a peak's test
+    function jumps, on a frozen `system`: ``(init, evaluate, needs_mu, update)``.
 
     A pass of the search is ``update(c, x, mu)`` with ``x = evaluate(c)`` (the corrected curve
     point of the pass) and `mu` its multipliers, wanted where ``needs_mu(c)``: `_locate` computes
@@ -312,14 +378,15 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         u, _, ok, t = bordered_newton(system, hb, shape, u_pred, d, opts.tol, opts.newton_steps)
         return u, t, ok
 
-    def rms_slope(u, t):  # only the peak's test (the full coefficients' derivative: not free)
-        return jax.jvp(lambda uu: _rms(system, hb, uu, shape, opts.dof), (u,), (t,))[1]
+    def rms_slope(u, t):  # only the peak's (RMS, test): the full coefficients' derivative, not free
+        return jax.jvp(lambda uu: _rms(system, hb, uu, shape, opts.dof), (u,), (t,))
 
-    def going_on(k, sa, wa, sb, wb, ga, gb):
+    def going_on(c):
         # Ends of one sign bracket no zero (one side of a peak, mostly): the search would only
         # halve the bracket to `omega_tol` (18 iterations on the light rotor) for a point that
         # is not converged and is discarded.
-        going = (k < opts.max_iterations) & ~_closed(sa, wa, sb, wb, opts)
+        ga, gb = c["ga"], c["gb"]
+        going = (c["k"] < opts.max_iterations) & ~_closed(c, kind, opts)
         return going & (ga != 0) & (gb != 0) & _opposite(ga, gb)
 
     def after_search(go, ga, gb):  # the phase after the ends or an iterate
@@ -334,13 +401,15 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         phase, sa, ga, sb, gb = c["phase"], c["sa"], c["ga"], c["sb"], c["gb"]
         falsi = (sa * gb - sb * ga) / (gb - ga)
         falsi = jnp.where(jnp.isfinite(falsi) & (falsi > sa) & (falsi < sb), falsi, 0.5 * (sa + sb))
+        trial = jnp.where(c["corner"], _corner_trial(c, kind, opts), falsi)
         final = phase == _FINAL
-        s = jnp.where(phase == _END_A, 0.0, jnp.where(phase == _END_B, length, jnp.where(final, c["s"], falsi)))
+        s = jnp.where(phase == _END_A, 0.0, jnp.where(phase == _END_B, length, jnp.where(final, c["s"], trial)))
         # The last pass solves the located point again (the same s, so the same point): at the
         # top of the loop body the corrector runs faster than behind a conditional.
         u, t, ok = corrected(s, c["u"], c["s"], c["t"])
-        slope = jax.lax.cond((kind == PEAK) & ~final, rms_slope, lambda uu, tt: jnp.zeros(()), u, t)
-        return dict(s=s, u=u, t=t, ok=ok, slope=slope)
+        zeros = lambda uu, tt: (jnp.zeros(()), jnp.zeros(()))
+        rms, slope = jax.lax.cond((kind == PEAK) & ~final, rms_slope, zeros, u, t)
+        return dict(s=s, u=u, t=t, ok=ok, slope=slope, f=jnp.where(kind == PEAK, rms, u[-1]))
 
     def update(c, x, mu):
         phase = c["phase"]
@@ -352,12 +421,21 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         else:
             tests = jnp.stack([fold_test(t), jnp.nan, jnp.nan])
         g = jnp.concatenate([tests, x["slope"][None]])[kind]
+        # The slope of F (Ω at a fold, the RMS at a peak) in s: g is its rate along the unit
+        # tangent, and s advances by d · t along it.
+        m = g / jnp.maximum(jnp.dot(d, t), 1e-3)
 
         # The ends: b replaces a as the result if its test value is smaller.
         keep_a = (phase == _END_B) & (jnp.abs(c["g"]) <= jnp.abs(g))
         # Regula falsi; Illinois: halve the stale end's value when the same end is kept twice.
         right = jnp.sign(g) == jnp.sign(gb)  # the zero is in [sa, s]
         in_falsi = phase == _FALSI
+        # A jump: the iterate's slope is within a quarter of that of the end it replaces (a
+        # smooth zero's regula falsi iterate is much nearer zero than that end).
+        replaced = jnp.where(right, c["mb"], c["ma"])
+        jump = (kind == FOLD) | (kind == PEAK)
+        jump = jump & (jnp.abs(m - replaced) <= _JUMP_RATIO * jnp.abs(replaced))
+        new_a, new_b = (phase == _END_A) | (in_falsi & ~right), (phase == _END_B) | (in_falsi & right)
         ga_new = jnp.where(
             phase == _END_A, g, jnp.where(in_falsi, jnp.where(right, jnp.where(side == 1, 0.5 * ga, ga), g), ga)
         )
@@ -368,17 +446,17 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         sb_new = jnp.where(phase == _END_B, length, jnp.where(in_falsi & right, s, sb))
         wa_new = jnp.where((phase == _END_A) | (in_falsi & ~right), u[-1], c["wa"])
         wb_new = jnp.where((phase == _END_B) | (in_falsi & right), u[-1], c["wb"])
-        k = c["k"] + in_falsi
-        nxt = jnp.where(
-            phase == _END_A,
-            _END_B,
-            jnp.where(
-                final, _DONE, after_search(going_on(k, sa_new, wa_new, sb_new, wb_new, ga_new, gb_new), ga_new, gb_new)
-            ),
-        )
-        return c | dict(
-            phase=nxt,
-            k=k,
+        new = c | dict(
+            k=c["k"] + in_falsi,
+            fa=jnp.where(new_a, x["f"], c["fa"]),
+            ma=jnp.where(new_a, m, c["ma"]),
+            fb=jnp.where(new_b, x["f"], c["fb"]),
+            mb=jnp.where(new_b, m, c["mb"]),
+            corner=jnp.where(in_falsi, jump, c["corner"]),
+            est=jnp.where(in_falsi & c["corner"], _corner(c), c["est"]),
+            # The bracket's widths before the last two corner steps (the bisection safeguard).
+            l1=jnp.where(in_falsi, jnp.where(c["corner"], c["sb"] - c["sa"], jnp.inf), c["l1"]),
+            l2=jnp.where(in_falsi, jnp.where(c["corner"], c["l1"], jnp.inf), c["l2"]),
             sa=sa_new,
             ga=ga_new,
             wa=wa_new,
@@ -386,6 +464,7 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
             gb=gb_new,
             wb=wb_new,
             side=jnp.where(in_falsi, jnp.where(right, 1, -1), side),
+            side2=jnp.where(in_falsi, side, c["side2"]),
             s=jnp.where(keep_a | final, c["s"], s),
             u=jnp.where(keep_a | final, c["u"], u),
             t=jnp.where(keep_a | final, c["t"], t),
@@ -393,6 +472,8 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
             g=jnp.where(keep_a | final, c["g"], g),
             ok=jnp.where(final, c["ok"], jnp.where(phase == _END_A, ok, c["ok"] & ok)),
         )
+        searched = after_search(going_on(new), ga_new, gb_new)
+        return new | dict(phase=jnp.where(phase == _END_A, _END_B, jnp.where(final, _DONE, searched)))
 
     zero = jnp.zeros(())
     if ends is None:
@@ -402,10 +483,20 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
     ga, gb = jnp.where(known, ends.g[0], 0.0), jnp.where(known, ends.g[1], 0.0)
     wa, wb = jnp.where(known, u_a[-1], 0.0), jnp.where(known, u_b[-1], 0.0)
     take_a = jnp.abs(ga) <= jnp.abs(gb)
-    start = after_search(going_on(0, zero, wa, length, wb, ga, gb), ga, gb)
+    inf = jnp.full((), jnp.inf)
     init = dict(
-        phase=jnp.where(known, start, _END_A),
+        phase=jnp.asarray(_END_A),
         k=jnp.asarray(0),
+        # F and its slope in s at the ends (`_corner`); a known end's slope is its test value
+        # (d · t = 1 to second order in the bracket's turn).
+        fa=wa,
+        ma=ga,
+        fb=wb,
+        mb=gb,
+        corner=jnp.asarray(False),
+        est=jnp.full((), jnp.nan),
+        l1=inf,
+        l2=inf,
         sa=zero,
         ga=ga,
         wa=wa,
@@ -413,6 +504,7 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         gb=gb,
         wb=wb,
         side=jnp.asarray(0),
+        side2=jnp.asarray(0),
         s=jnp.where(known & ~take_a, length, zero),
         u=jnp.where(known & ~take_a, u_b, u_a),
         t=d,
@@ -420,13 +512,14 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         g=jnp.where(known, jnp.where(take_a, ga, gb), zero),
         ok=jnp.asarray(True),
     )
+    init = init | dict(phase=jnp.where(known, after_search(going_on(init), ga, gb), _END_A))
     return init, evaluate, needs_mu, update
 
 
-def _searched(out, opts: _LocateOptions):
+def _searched(out, kind, opts: _LocateOptions):
     """``(u, multipliers, test value, converged, iterations)`` of a finished search."""
     bracketed = _opposite(out["ga"], out["gb"])
-    closed = _closed(out["sa"], out["wa"], out["sb"], out["wb"], opts) | (out["g"] == 0)
+    closed = _closed(out, kind, opts) | (out["g"] == 0)
     return out["u"], out["mu"], out["g"], out["ok"] & bracketed & closed, out["k"]
 
 
@@ -456,7 +549,7 @@ def _locate(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
             mu = nan_mu
         return update(c, x, mu)
 
-    return _searched(jax.lax.while_loop(lambda c: c["phase"] != _DONE, body, init), opts)
+    return _searched(jax.lax.while_loop(lambda c: c["phase"] != _DONE, body, init), kind, opts)
 
 
 def point_fields(hb, u, mu, g, ok, coeffs, dof: int, xp=jnp) -> dict:
@@ -491,9 +584,10 @@ def _blank_rounds(batch: int, nu: int, n_mu: int) -> dict:
     f = lambda *shape: np.zeros((batch, *shape))
     i = lambda: np.zeros(batch, np.int64)
     b = lambda: np.zeros(batch, bool)
-    core = dict(phase=i(), k=i(), sa=f(), ga=f(), wa=f(), sb=f(), gb=f(), wb=f(), side=i(), s=f(), u=f(nu), t=f(nu))
+    core = dict(phase=i(), k=i(), fa=f(), ma=f(), fb=f(), mb=f(), corner=b(), est=f(), l1=f(), l2=f())
+    core |= dict(sa=f(), ga=f(), wa=f(), sb=f(), gb=f(), wb=f(), side=i(), side2=i(), s=f(), u=f(nu), t=f(nu))
     core |= dict(mu=np.zeros((batch, n_mu), complex), g=f(), ok=b())
-    return core | dict(wait=b(), pend=dict(s=f(), u=f(nu), t=f(nu), ok=b(), slope=f()))
+    return core | dict(wait=b(), pend=dict(s=f(), u=f(nu), t=f(nu), ok=b(), slope=f(), f=f()))
 
 
 @eqx.filter_jit
@@ -540,7 +634,7 @@ def _locate_round(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: Bracke
             return jax.tree.map(lambda x, y: jnp.where(needs_mu(c), x, y), stop, update(c, x, nan_mu))
 
         out = jax.lax.while_loop(lambda c: (c["phase"] != _DONE) & ~c["wait"], body, c)
-        u, mu, g, ok, k = _searched(out, opts)
+        u, mu, g, ok, k = _searched(out, kind, opts)
         finished = (out["phase"] == _DONE) & ~was_done
 
         def fields():
