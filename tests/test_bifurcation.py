@@ -191,17 +191,24 @@ def test_baseline_folds_once_and_segments_end_at_located_points(baseline):
     assert ends <= located | {0.2, 2.5}
 
 
-def _golden_extremum(system, hb, u_a, u_b, rising: bool, tol: float = 1e-13) -> float:
-    """Ω's extremum on the curve between two branch points, by golden section on the corrected
-    points ``d · (u - u_a) = s`` (``d`` the chord): independent of the locator's test function,
-    its steps and its stopping rule, and blind to whether Ω is smooth or has a corner there."""
+def _golden_extremum(system, hb, u_a, u_b, value, rising: bool, tol: float = 1e-13) -> tuple[float, float]:
+    """``(value, Ω)`` at the extremum of `value(u)` (Ω, the RMS) on the curve between two
+    branch points, by golden section on the corrected points ``d · (u - u_a) = s`` (``d`` the
+    chord): independent of the locator's test functions, its steps and its stopping rule, and
+    blind to whether the value is smooth or has a corner there."""
     from hypoidjax._solvers.bifurcation import bordered_newton
 
     frozen, shape = system.frozen(), tuple(hb.unknown_shape(system))
     length = float(np.linalg.norm(u_b - u_a))
     d = jnp.asarray((u_b - u_a) / length)
-    at = jax.jit(lambda s: bordered_newton(frozen, hb, shape, u_a + s * d, d, 1e-10, 40)[0][-1])
-    f = (lambda s: -float(at(s))) if rising else (lambda s: float(at(s)))
+
+    @jax.jit
+    def at(s):
+        u = bordered_newton(frozen, hb, shape, u_a + s * d, d, 1e-10, 40)[0]
+        return value(u), u[-1]
+
+    sign = -1.0 if rising else 1.0
+    f = lambda s: sign * float(at(s)[0])
     g = (np.sqrt(5) - 1) / 2
     lo, hi = 0.0, length
     x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
@@ -215,24 +222,35 @@ def _golden_extremum(system, hb, u_a, u_b, rising: bool, tol: float = 1e-13) -> 
             lo, x1, f1 = x1, x2, f2
             x2 = lo + g * (hi - lo)
             f2 = f(x2)
-    return abs(min(f1, f2))
+    v, w = at(x1 if f1 < f2 else x2)
+    return float(v), float(w)
 
 
-def test_baseline_folds_at_corners_are_located_to_omega_tol(baseline):
-    """The baseline's folds are corners of the AFT branch (a sample crossing the backlash's kink:
-    the tangent's Ω-component jumps, 4.9e-3 to -1.6e-3 at the lower impact fold, and never
-    vanishes). Located by the corner steps to within `omega_tol` = 1e-9 of Ω's extremum on the
-    curve by golden section; regula falsi's bracket, closed in Ω but only to sqrt(omega_tol)
-    in s, left them up to 2.1e-9 (R = 16) and 5.8e-9 (the light rotor) from it."""
+def test_baseline_folds_and_peak_at_corners_are_located_to_omega_tol(baseline):
+    """The baseline's folds and its RMS peak are corners of the AFT branch (a sample crossing the
+    backlash's kink: at the lower impact fold the tangent's Ω-component jumps from 4.9e-3 to
+    -1.6e-3 and never vanishes). Located by the corner steps to within `omega_tol` = 1e-9 of the
+    extremum of Ω (of the RMS) on the curve by golden section; regula falsi's bracket, closed in
+    Ω but only to sqrt(omega_tol) in s, left the folds up to 1.08e-9 (here), 2.1e-9 (R = 16) and
+    5.8e-9 (the light rotor) from it."""
+    from hypoidjax._solvers.bifurcation import _rms
+
     system, b = baseline
-    n = len(b)
-    u = np.concatenate([np.asarray(b.unknowns)[:n], np.asarray(b.omega)[:n, None]], axis=1)
+    n, hb = len(b), b.hb
+    u = jnp.asarray(np.concatenate([np.asarray(b.unknowns)[:n], np.asarray(b.omega)[:n, None]], axis=1))
     slope = np.asarray(b.domega_ds)
     for p in b.bifurcations("fold"):
         i = p.index
         assert np.sign(slope[i - 1]) != np.sign(slope[i])
-        w = _golden_extremum(system, b.hb, jnp.asarray(u[i - 1]), jnp.asarray(u[i]), rising=slope[i - 1] > 0)
+        _, w = _golden_extremum(system, hb, u[i - 1], u[i], lambda v: v[-1], rising=slope[i - 1] > 0)
         assert bool(p.converged) and abs(float(p.omega) - w) < 1e-9, (i, float(p.omega) - w)
+    peak = b.peak()
+    shape = tuple(hb.unknown_shape(system))
+    rms = lambda v: _rms(system.frozen(), hb, v, shape, 0)
+    i = peak.index
+    assert bool(peak.converged) and 0 < i < n
+    value, w = _golden_extremum(system, hb, u[i - 1], u[i], rms, rising=True)
+    assert abs(float(peak.omega) - w) < 1e-9 and float(peak.rms) == pytest.approx(value, rel=1e-10, abs=0)
 
 
 def test_folds_located_coarsely_first_give_the_points_of_locating_each_fully(monkeypatch):
