@@ -12,6 +12,8 @@
 4. Whole processes: `python -c` running the branch the way `hypoidjax frf` does (compilation
    cache on, `timed_continuation`), cold (empty cache) and repeated.
 5. Floquet steps: the switch-split Magnus product against 1024 steps along the branch.
+6. The locator's work on the R = 16 branch: rounds and search iterations (deterministic: the
+   measure to compare its versions by on a noisy machine).
 
     python benchmarks/bench_core.py [--scipy-points 6] [--skip-processes]
 """
@@ -77,6 +79,28 @@ def scipy_steady_state(pair, omega, n_transient=200, n_record=20):
     return time.perf_counter() - t0, time.process_time() - c0, sol
 
 
+def locator_work(pair) -> tuple[int, int]:
+    """``(rounds, search iterations)`` of the R = 16 branch's locator: its compiled round
+    (`_locate_round`) wrapped to count them (the iterations of the searches that finish)."""
+    from hypoidjax._solvers import continuation as C
+
+    counts, inner = [0, 0], C._locate_round
+
+    def counted(*args):
+        out = inner(*args)
+        status, iterations = np.asarray(out[3]), np.asarray(out[1])
+        counts[0] += 1
+        counts[1] += int(iterations[status == 2].sum())
+        return out
+
+    C._locate_round = counted
+    try:
+        hj.continuation(pair, 0.2, 2.5, harmonics=16)
+    finally:
+        C._locate_round = inner
+    return counts[0], counts[1]
+
+
 def run_process(env) -> tuple[float, str]:
     t0 = time.perf_counter()
     out = subprocess.run([sys.executable, "-c", PROCESS], env={**os.environ, **env}, capture_output=True, text=True)
@@ -132,6 +156,8 @@ def main():
     )
     pd_ranges = [(round(a, 6), round(c, 6)) for a, c in b16.unstable_ranges("period-doubling")]
     print(f"unstable period-doubling ranges: {pd_ranges}")
+    rounds, iters = locator_work(pair)
+    print(f"locator (R=16): {rounds} rounds, {iters} search iterations (corrected curve points) in all")
 
     # Per Newton iteration: one fixed-Ω solve from a perturbed converged point.
     hb = b16.hb
