@@ -229,10 +229,11 @@ def _golden_extremum(system, hb, u_a, u_b, value, rising: bool, tol: float = 1e-
 def test_baseline_folds_and_peak_at_corners_are_located_to_omega_tol(baseline):
     """The baseline's folds and its RMS peak are corners of the AFT branch (a sample crossing the
     backlash's kink: at the lower impact fold the tangent's Ω-component jumps from 4.9e-3 to
-    -1.6e-3 and never vanishes). Located by the corner steps to within `omega_tol` = 1e-9 of the
-    extremum of Ω (of the RMS) on the curve by golden section; regula falsi's bracket, closed in
-    Ω but only to sqrt(omega_tol) in s, left the folds up to 1.08e-9 (here), 2.1e-9 (R = 16) and
-    5.8e-9 (the light rotor) from it."""
+    -1.6e-3 and never vanishes). The corner steps close the bracket to `omega_tol` = 1e-9 and
+    the last pass solves the corner itself: within 1e-10 of the extremum of Ω (of the RMS) on the
+    curve by golden section (1.6e-12 seen). Regula falsi's bracket, closed in Ω but only to
+    sqrt(omega_tol) in s, left the folds up to 1.08e-9 (here), 2.1e-9 (R = 16) and 5.8e-9 (the
+    light rotor) from it."""
     from hypoidjax._solvers.bifurcation import _rms
 
     system, b = baseline
@@ -243,14 +244,14 @@ def test_baseline_folds_and_peak_at_corners_are_located_to_omega_tol(baseline):
         i = p.index
         assert np.sign(slope[i - 1]) != np.sign(slope[i])
         _, w = _golden_extremum(system, hb, u[i - 1], u[i], lambda v: v[-1], rising=slope[i - 1] > 0)
-        assert bool(p.converged) and abs(float(p.omega) - w) < 1e-9, (i, float(p.omega) - w)
+        assert bool(p.converged) and abs(float(p.omega) - w) < 1e-10, (i, float(p.omega) - w)
     peak = b.peak()
     shape = tuple(hb.unknown_shape(system))
     rms = lambda v: _rms(system.frozen(), hb, v, shape, 0)
     i = peak.index
     assert bool(peak.converged) and 0 < i < n
     value, w = _golden_extremum(system, hb, u[i - 1], u[i], rms, rising=True)
-    assert abs(float(peak.omega) - w) < 1e-9 and float(peak.rms) == pytest.approx(value, rel=1e-10, abs=0)
+    assert abs(float(peak.omega) - w) < 1e-10 and float(peak.rms) == pytest.approx(value, rel=1e-11, abs=0)
 
 
 def test_folds_located_coarsely_first_give_the_points_of_locating_each_fully(monkeypatch):

@@ -28,10 +28,11 @@ falsi converges only linearly there, and a bracket closed in Ω can still sit be
 corner's Ω by the slope times its width. An iterate whose test value stays within a quarter of
 the value of the end it replaces marks such a jump; the next iterates are corner steps
 (`_corner_trial`): the meeting point of the two ends' tangent lines, moved past it by an
-estimate of its error so that both ends close in, and the bracket closes when its width in
-``s`` is also below `omega_tol` over Ω's rate (ch3 R = 16: the folds and the peak in 47
-iterations instead of 109, within 2.5e-10 of Ω's extremum on the curve by golden section,
-where regula falsi was up to 2.1e-9 from it).
+estimate of its error so that both ends close in; the bracket closes when its width in ``s``
+is also below `omega_tol` over Ω's rate, and the last pass (the multipliers') solves the
+corner itself, the meeting point of the closed bracket's lines (ch3 R = 16: the folds and the
+peak in 47 iterations instead of 109, within 1.6e-12 of Ω's extremum on the curve by golden
+section, where regula falsi was up to 2.1e-9 from it).
 
 [`hypoidjax.fold_system`][] and [`hypoidjax.period_doubling_system`][] are the minimally augmented
 defining systems ``G(u) = [R(x, Ω); g(u)]`` of the located points (``g`` the bordered-matrix
@@ -355,7 +356,8 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
     them in its loop; `_locate_round` stops there and leaves them to a program of their own.
     The first two passes evaluate the bracket's ends (skipped where `ends` are known), the next
     ones the regula-falsi iterates, and for a fold or a peak (whose iterations need no
-    multipliers) a last pass solves the located point again and takes its multipliers.
+    multipliers) a last pass solves the located point again (at a jump, the corner) and takes
+    its multipliers.
     """
     shape = tuple(hb.unknown_shape(system))
     chord = u_b - u_a
@@ -403,9 +405,11 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         falsi = jnp.where(jnp.isfinite(falsi) & (falsi > sa) & (falsi < sb), falsi, 0.5 * (sa + sb))
         trial = jnp.where(c["corner"], _corner_trial(c, kind, opts), falsi)
         final = phase == _FINAL
-        s = jnp.where(phase == _END_A, 0.0, jnp.where(phase == _END_B, length, jnp.where(final, c["s"], trial)))
-        # The last pass solves the located point again (the same s, so the same point): at the
-        # top of the loop body the corrector runs faster than behind a conditional.
+        # The last pass solves the located point again (the same s, so the same point; at a jump,
+        # the corner between the closed bracket's ends): at the top of the loop body the
+        # corrector runs faster than behind a conditional.
+        last = jnp.where(c["corner"], _corner(c), c["s"])
+        s = jnp.where(phase == _END_A, 0.0, jnp.where(phase == _END_B, length, jnp.where(final, last, trial)))
         u, t, ok = corrected(s, c["u"], c["s"], c["t"])
         zeros = lambda uu, tt: (jnp.zeros(()), jnp.zeros(()))
         rms, slope = jax.lax.cond((kind == PEAK) & ~final, rms_slope, zeros, u, t)
@@ -415,6 +419,7 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
         phase = c["phase"]
         sa, ga, sb, gb, side = c["sa"], c["ga"], c["sb"], c["gb"], c["side"]
         final = phase == _FINAL
+        same = final & ~c["corner"]  # the last pass solved the point it has; at a jump, the corner
         s, u, t, ok = x["s"], x["u"], x["t"], x["ok"]
         if opts.stability:
             tests = test_functions(mu, t)
@@ -465,12 +470,12 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
             wb=wb_new,
             side=jnp.where(in_falsi, jnp.where(right, 1, -1), side),
             side2=jnp.where(in_falsi, side, c["side2"]),
-            s=jnp.where(keep_a | final, c["s"], s),
-            u=jnp.where(keep_a | final, c["u"], u),
-            t=jnp.where(keep_a | final, c["t"], t),
+            s=jnp.where(keep_a | same, c["s"], s),
+            u=jnp.where(keep_a | same, c["u"], u),
+            t=jnp.where(keep_a | same, c["t"], t),
             mu=jnp.where(keep_a, c["mu"], mu),
-            g=jnp.where(keep_a | final, c["g"], g),
-            ok=jnp.where(final, c["ok"], jnp.where(phase == _END_A, ok, c["ok"] & ok)),
+            g=jnp.where(keep_a | same, c["g"], g),
+            ok=jnp.where(same, c["ok"], jnp.where(phase == _END_A, ok, c["ok"] & ok)),
         )
         searched = after_search(going_on(new), ga_new, gb_new)
         return new | dict(phase=jnp.where(phase == _END_A, _END_B, jnp.where(final, _DONE, searched)))
