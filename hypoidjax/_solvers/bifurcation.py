@@ -474,7 +474,9 @@ def _search(system, hb, u_a, u_b, kind, opts: _LocateOptions, ends: BracketEnds 
             u=jnp.where(keep_a | same, c["u"], u),
             t=jnp.where(keep_a | same, c["t"], t),
             mu=jnp.where(keep_a, c["mu"], mu),
-            g=jnp.where(keep_a | same, c["g"], g),
+            # The test value stays the last iterate's (at a corner, one side's slope; the last pass
+            # does not differentiate the RMS).
+            g=jnp.where(keep_a | final, c["g"], g),
             ok=jnp.where(same, c["ok"], jnp.where(phase == _END_A, ok, c["ok"] & ok)),
         )
         searched = after_search(going_on(new), ga_new, gb_new)
