@@ -195,7 +195,8 @@ def _golden_extremum(system, hb, u_a, u_b, value, rising: bool, tol: float = 1e-
     """``(value, Ω)`` at the extremum of `value(u)` (Ω, the RMS) on the curve between two
     branch points, by golden section on the corrected points ``d · (u - u_a) = s`` (``d`` the
     chord): independent of the locator's test functions, its steps and its stopping rule, and
-    blind to whether the value is smooth or has a corner there."""
+    blind to whether the value is smooth or has a corner there. (scipy's bounded search stops at
+    sqrt(eps) |s|: the peak's RMS to 4.5e-12 instead of 2.8e-13, too near this test's 1e-11.)"""
     from hypoidjax._solvers.bifurcation import bordered_newton
 
     frozen, shape = system.frozen(), tuple(hb.unknown_shape(system))
