@@ -18,6 +18,7 @@ nav:
   - Configuration files: configs.md
   - The model: model.md
   - Methods and measurements: methods.md
+  - Measurement log: measurements.md
   - Components: components.md
   - Studies: studies.md
   - Contact data format: contact_data_format.md

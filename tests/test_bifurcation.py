@@ -59,7 +59,7 @@ def test_duffing_folds_and_peak_against_the_closed_form(duffing_branches):
     _, coarse, fine = duffing_branches
     expect = _closed_form_folds()
     w_peak, a_peak = _closed_form_peak()
-    assert (w_peak, a_peak) == pytest.approx((1.266634, 2.841625), abs=1e-6)  # the README's values
+    assert (w_peak, a_peak) == pytest.approx((1.266634, 2.841625), abs=1e-6)  # the closed form at DUFF, pinned
     for b in (coarse, fine):
         folds = b.bifurcations("fold")
         assert len(folds) == 2 and all(bool(p.converged) for p in folds)
