@@ -320,3 +320,14 @@ def test_design_table_is_left_to_optimize():
     assert resolve({"design": {"parameters": ["zeta"]}, "model": {"Tp": 0.2}}).system.Tp == 0.2
     with pytest.raises(ValueError, match="config key 'designs'"):
         resolve({"designs": {}})
+
+
+def test_a_closed_output_pipe_ends_the_command_quietly(monkeypatch, capsys):
+    # `hypoidjax presets | head -3`: the reader goes away; no "error: [Errno 32] Broken pipe".
+    class ClosedPipe(io.StringIO):
+        def write(self, s):
+            raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr("sys.stdout", ClosedPipe())
+    assert main(["presets"]) == 141
+    assert capsys.readouterr().err == ""

@@ -6,7 +6,8 @@ order ``hypoidjax --help`` shows them.
 
 Exit codes: 0 success, 1 the computation finished but did not succeed everywhere (the files
 are written and say where), 2 bad input or an output path that cannot be written (one line on
-stderr naming the option, config key or path).
+stderr naming the option, config key or path), 130 interrupted, 141 standard output closed by its
+reader (quietly).
 """
 
 import argparse
@@ -47,6 +48,9 @@ def main(argv=None) -> int:
         compiles = hasattr(args, "no_cache") and not getattr(args, "dump_config", False)
         args.cache = compilation_cache(args) if compiles else None
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # the reader went away (`hypoidjax presets | head`): stop quietly
+        _silence_stdout()
+        return 141  # 128 + SIGPIPE, as a shell reports a command stopped by a closed pipe
     except (ValueError, OSError) as e:  # bad input or an unwritable path: one clear line
         print(f"hypoidjax {args.command}: error: {_one_line(e)}", file=sys.stderr)
         return 2
@@ -54,6 +58,15 @@ def main(argv=None) -> int:
         hint = getattr(args, "interrupt_hint", "")
         print(f"hypoidjax {args.command}: interrupted" + (f"; {hint}" if hint else ""), file=sys.stderr)
         return 130
+
+
+def _silence_stdout() -> None:
+    """Point stdout at the null device, so that the exit's flush does not fail on the closed
+    pipe again (Python's advice for `BrokenPipeError`)."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # not a file descriptor (an in-process caller)
+        pass
 
 
 def _one_line(e: Exception) -> str:
