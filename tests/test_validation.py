@@ -115,3 +115,59 @@ def test_start_failure_is_reported_with_no_points():
 def test_config_value_refused_by_the_model_names_the_key_path(cfg, key):
     with pytest.raises(ValueError, match=rf"config key '{key}': .*got .*expected"):
         model_from_dict(cfg)
+
+
+@pytest.mark.parametrize("omega", [-1.0, 0.0, float("nan"), float("inf")])
+@pytest.mark.parametrize(
+    "call, where",
+    [
+        (lambda s, w: hj.solve_hbm(s, w, hj.HarmonicBalance(2)), "solve_hbm"),
+        (lambda s, w: hj.steady_state(s, w, n_transient=1, n_record=1), "steady_state"),
+        (lambda s, w: hj.lyapunov_exponent(s, w, n_periods=1), "lyapunov_exponent"),
+        (lambda s, w: hj.floquet(s, hj.HarmonicBalance(2), np.zeros((5, 1)), w), "floquet"),
+    ],
+)
+def test_solvers_refuse_a_frequency_that_is_not_positive(baseline_pair, call, where, omega):
+    # Before the check, solve_hbm at Ω = -1 reported a converged point (of the time-reversed,
+    # anti-damped problem) and steady_state / floquet ran without a word.
+    with pytest.raises(ValueError, match=rf"`{where}\(omega=\.\.\.\)` got .*expected a finite frequency > 0"):
+        call(baseline_pair, omega)
+
+
+def test_sweeps_name_the_first_bad_frequency(baseline_pair):
+    grid = np.array([0.5, 0.6, -0.7, 0.8])
+    entry = r"got -0.7 \(entry \[2\] of shape \(4,\)\)"
+    with pytest.raises(ValueError, match=r"`sequential_sweep\(omegas=\.\.\.\)` " + entry):
+        hj.sequential_sweep(baseline_pair, grid)
+    with pytest.raises(ValueError, match=r"`bifurcation_diagram\(omegas=\.\.\.\)` got -0.7 \(entry \[2\]"):
+        hj.bifurcation_diagram(baseline_pair, grid, np.zeros((1, 2)))
+    with pytest.raises(ValueError, match=r"bifurcation_diagram\(omegas=\.\.\.\)` got shape \(\)"):
+        hj.bifurcation_diagram(baseline_pair, 0.5, np.zeros((1, 2)))
+
+
+def test_a_traced_frequency_is_not_checked_on_the_host(baseline_pair):
+    # Under vmap the check steps aside (a runtime check would be a host callback, which keeps
+    # the program out of the program store); positive frequencies solve as before.
+    hb = hj.HarmonicBalance(2)
+    import jax
+
+    sols = jax.vmap(lambda w: hj.solve_hbm(baseline_pair, w, hb))(np.array([1.5, 2.0]))
+    assert np.all(np.asarray(sols.converged))
+
+
+def test_branch_accessors_refuse_bad_kinds_and_indices(baseline_branch_r8):
+    b = baseline_branch_r8
+    n = len(b)
+    for call in (b.bifurcations, b.unstable_ranges):
+        with pytest.raises(ValueError, match=r"\(kind=\.\.\.\)` got 'hopf'; expected None or one of \['fold'"):
+            call("hopf")
+    assert [p.kind for p in b.bifurcations("period-doubling")] == ["period-doubling"] * 4
+    for i in (n, -n - 1, 1.5, True):
+        with pytest.raises(IndexError, match=rf"`Branch.time_series\(i=\.\.\.\)` got .*-{n} <= i < {n}"):
+            b.time_series(i)
+    t, q = b.time_series(-1, n_time=8)
+    t_last, q_last = b.time_series(n - 1, n_time=8)
+    assert q.shape == (8, 1) and np.array_equal(q, q_last) and np.array_equal(t, t_last)
+    assert np.array_equal(b.time_series(np.int64(3), n_time=8)[1], b.time_series(3, n_time=8)[1])
+    with pytest.raises(ValueError, match=r"n_time=\.\.\.\)` got 0"):
+        b.time_series(0, n_time=0)

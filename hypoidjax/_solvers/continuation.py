@@ -23,6 +23,7 @@ import concurrent.futures
 import dataclasses
 import inspect
 import itertools
+import operator
 import time
 
 import equinox as eqx
@@ -86,6 +87,12 @@ class BranchSegment:
     xmin: np.ndarray
     start: BifurcationPoint | None
     stop: BifurcationPoint | None
+
+
+def _check_kind(where: str, kind) -> None:
+    """Refuse a bifurcation `kind` that no located point or unstable piece can have."""
+    if kind is not None and kind not in _STABILITY_KINDS:
+        raise ValueError(f"`{where}(kind=...)` got {kind!r}; expected None or one of {list(_STABILITY_KINDS)}.")
 
 
 def _instability_kind(mu) -> str:
@@ -174,8 +181,10 @@ class Branch(eqx.Module):
         """The located bifurcations in branch order, each once (optionally only one `kind`).
 
         Each is a [`hypoidjax.BifurcationPoint`][] (Ω, coefficients, multipliers, RMS,
-        amplitude; `to_dict()` for JSON); it also unpacks as ``(index, kind, Ω)``.
+        amplitude; `to_dict()` for JSON); it also unpacks as ``(index, kind, Ω)``. `kind`:
+        ``"fold"``, ``"period-doubling"`` or ``"neimark-sacker"`` (the peak is `peak()`).
         """
+        _check_kind("Branch.bifurcations", kind)
         return [p for p in self.located if kind is None or p.kind == kind]
 
     def turning_points(self, merge_tol: float = 0.0) -> list[float]:
@@ -252,6 +261,7 @@ class Branch(eqx.Module):
     def unstable_ranges(self, kind: str | None = None) -> list[tuple[float, float]]:
         """Ω intervals ``(lo, hi)`` of the unstable pieces, optionally of one instability `kind`
         (``"fold"`` for the saddles between folds, ``"period-doubling"``, ``"neimark-sacker"``)."""
+        _check_kind("Branch.unstable_ranges", kind)
         return [
             (float(s.omega.min()), float(s.omega.max()))
             for s in self.segments()
@@ -259,7 +269,20 @@ class Branch(eqx.Module):
         ]
 
     def time_series(self, i: int, n_time: int = 512, n_periods: int = 1):
-        """``(t, q)`` of point `i` over `n_periods` response periods ``2πν/Ω``."""
+        """``(t, q)`` of point `i` over `n_periods` response periods ``2πν/Ω``: `n_time` samples
+        per period, ``q`` ``(n_time n_periods, ndof)``. `i` counts from the end when negative,
+        as for a sequence (``-1`` is the last point)."""
+        n = len(self)
+        try:
+            k = None if isinstance(i, bool) else operator.index(i)
+        except TypeError:
+            k = None
+        if k is None or not -n <= k < n:
+            expected = f"an integer point index, {-n} <= i < {n}"
+            raise IndexError(f"`Branch.time_series(i=...)` got {i!r}; expected {expected}.")
+        i = k % n
+        check_int("Branch.time_series", "n_time", n_time, 1)
+        check_int("Branch.time_series", "n_periods", n_periods, 1)
         omega = float(self.omega[i])
         w = omega / self.hb.subharmonic
         t = np.linspace(0.0, n_periods * 2 * np.pi / w, n_time * n_periods, endpoint=False)

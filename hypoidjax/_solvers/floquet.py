@@ -34,6 +34,7 @@ from jaxtyping import Array, Bool, Complex, Float, Int
 from .. import _linalg
 from .._fourier import basis, derivative_matrix
 from .._system import AbstractSystem
+from .._validation import check_frequency
 from .hbm import HarmonicBalance
 
 
@@ -1031,6 +1032,7 @@ def floquet(
     - `n_steps`: propagator steps per period (default: `default_floquet_steps(hb)`).
     - `tol`: stable if every multiplier has modulus ``<= 1 + tol``.
     """
+    check_frequency("floquet", omega)
     system = system.frozen()
     mono = monodromy(
         system, hb, jnp.asarray(coeffs, float), jnp.asarray(omega, float), n_steps or default_floquet_steps(hb)

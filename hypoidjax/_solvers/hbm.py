@@ -22,7 +22,7 @@ from jaxtyping import Array, Float, Int
 from .._fourier import basis, derivative_matrix, n_coeffs
 from .._results import RESULTS
 from .._system import AbstractSystem
-from .._validation import check_int
+from .._validation import check_frequency, check_int
 
 
 class HarmonicBalance(eqx.Module):
@@ -344,7 +344,6 @@ def check_excitation_periodic(where: str, system) -> None:
         )
 
 
-@eqx.filter_jit
 def solve_hbm(
     system: AbstractSystem,
     omega,
@@ -370,6 +369,14 @@ def solve_hbm(
     ``100 atol`` and finite, and, for a system with rigid modes, the mean load along them
     (`hb.rigid_load`, the equations the gauge replaces) is below ``100 atol`` too.
     """
+    check_frequency("solve_hbm", omega)
+    kwargs = dict(rtol=rtol, atol=atol, max_steps=max_steps, damped_fallback=damped_fallback, throw=throw)
+    return _solve_hbm(system, omega, hb, coeffs0, **kwargs)
+
+
+@eqx.filter_jit
+def _solve_hbm(system, omega, hb, coeffs0, *, rtol, atol, max_steps, damped_fallback, throw) -> HBMSolution:
+    """`solve_hbm` once its frequency is checked (compiled)."""
     import optimistix as optx  # here: `import hypoidjax` does not pay for it
 
     check_excitation_periodic("solve_hbm", system)

@@ -41,7 +41,7 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from .._system import AbstractSystem
-from .._validation import check_array, check_int, check_positive
+from .._validation import check_array, check_frequency, check_int, check_positive
 
 
 __all__ = [
@@ -442,6 +442,7 @@ def steady_state(
 
     Works under `jax.vmap` over `omega` and `y0` (``in_axes=(None, 0, 0)``).
     """
+    check_frequency("steady_state", omega)
     options = resolve_options("steady_state", options, overrides)
     y0 = initial_state(system, y0)
     n_transient = jnp.asarray(options.n_transient, float)
@@ -555,6 +556,7 @@ def lyapunov_exponent(
     - `max_steps_per_period`: the same as ``max_steps=...``.
     """
     where = "lyapunov_exponent"
+    check_frequency(where, omega)
     if max_steps_per_period is not None:
         overrides["max_steps"] = max_steps_per_period
     options = resolve_options(where, options, overrides, rtol=1e-9, atol=1e-9, max_steps=100_000)

@@ -29,7 +29,7 @@ from .._solvers.integrate import (
     resolve_options,
 )
 from .._system import AbstractSystem
-from .._validation import check_int, check_positive
+from .._validation import check_frequency, check_int, check_positive
 
 
 __all__ = ["SweepResult", "bifurcation_diagram", "class_changes", "frequency_grid", "sequential_sweep"]
@@ -195,6 +195,7 @@ def sequential_sweep(
     omegas = jnp.asarray(omegas, float)
     if omegas.ndim != 1 or omegas.shape[0] < 1:
         raise ValueError(f"`{where}(omegas=...)` got shape {omegas.shape}; expected a non-empty 1-D array.")
+    check_frequency(where, omegas, "omegas")
     y = initial_state(system, y0, where)
     n = omegas.shape[0]
     if chunk_size is None:
@@ -244,6 +245,9 @@ def bifurcation_diagram(
     where = "bifurcation_diagram"
     settings = _settings(where, system, options, overrides, dof, half_backlash)
     omegas = jnp.asarray(omegas, float)
+    if omegas.ndim != 1 or omegas.shape[0] < 1:
+        raise ValueError(f"`{where}(omegas=...)` got shape {omegas.shape}; expected a non-empty 1-D array.")
+    check_frequency(where, omegas, "omegas")
     y0s = jnp.asarray(y0s, float)
     n, state = omegas.shape[0], 2 * system.ndof
     if y0s.ndim == 2:
