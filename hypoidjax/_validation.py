@@ -94,3 +94,10 @@ def check_frequency(where: str, value, name: str = "omega"):
         shown = arr if arr.ndim == 0 else arr[tuple(np.argwhere(bad)[0])]
         raise ValueError(f"`{where}({name}=...)` got {_fmt(shown)}{at}; expected a finite frequency > 0.")
     return value
+
+
+def check_dof(where: str, dof, ndof: int) -> int:
+    """A static DOF index ``0 <= dof < ndof`` (JAX would clamp one past the end silently)."""
+    if isinstance(dof, bool) or not isinstance(dof, (int, np.integer)) or not 0 <= dof < ndof:
+        raise ValueError(f"`{where}(dof={dof!r})`: expected 0 <= dof < ndof = {ndof}.")
+    return int(dof)

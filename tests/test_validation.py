@@ -171,3 +171,17 @@ def test_branch_accessors_refuse_bad_kinds_and_indices(baseline_branch_r8):
     assert np.array_equal(b.time_series(np.int64(3), n_time=8)[1], b.time_series(3, n_time=8)[1])
     with pytest.raises(ValueError, match=r"n_time=\.\.\.\)` got 0"):
         b.time_series(0, n_time=0)
+
+
+def test_dof_past_the_system_is_refused_not_clamped(baseline_pair):
+    # JAX clamps an index past the end: response(dof=3) of the 1-DOF pair returned DOF 0's RMS.
+    hb = hj.HarmonicBalance(2)
+    x = np.zeros((5, 1))
+    with pytest.raises(ValueError, match=r"`response\(dof=3\)`: expected 0 <= dof < ndof = 1"):
+        hj.response(baseline_pair, hb, x, 1.5, "rms", dof=3)
+    with pytest.raises(ValueError, match=r"`signal_samples\(dof=1\)`"):
+        hj.response(baseline_pair, hb, x, 1.5, "max", dof=1)
+    with pytest.raises(ValueError, match=r"`signal_statistics\(dof=-1\)`"):
+        hj.signal_statistics(hb, x, dof=-1)
+    with pytest.raises(ValueError, match=r"`continuation\(dof=2\)`"):
+        hj.continuation(baseline_pair, 0.2, 2.5, harmonics=2, dof=2)

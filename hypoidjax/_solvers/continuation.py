@@ -37,7 +37,7 @@ from .._fourier import basis
 from .._host import device_array
 from .._results import RESULTS
 from .._system import AbstractSystem
-from .._validation import check_int
+from .._validation import check_dof, check_int
 from .bifurcation import (
     KINDS,
     LOCATE_BATCH,
@@ -1050,8 +1050,7 @@ def _prepare(
         raise ValueError(
             f"`{w}(turn_deg={turn_deg!r}, max_turn_deg={max_turn_deg!r})`: expected 0 < turn_deg <= max_turn_deg < 180."
         )
-    if not 0 <= dof < system.ndof:
-        raise ValueError(f"`{w}(dof={dof!r})`: expected 0 <= dof < ndof = {system.ndof}.")
+    check_dof(w, dof, system.ndof)
     if start_omega is None:
         start_omega = lo if direction > 0 else hi
     if not lo <= float(start_omega) <= hi:

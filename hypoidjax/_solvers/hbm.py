@@ -22,7 +22,7 @@ from jaxtyping import Array, Float, Int
 from .._fourier import basis, derivative_matrix, n_coeffs
 from .._results import RESULTS
 from .._system import AbstractSystem
-from .._validation import check_frequency, check_int
+from .._validation import check_dof, check_frequency, check_int
 
 
 class HarmonicBalance(eqx.Module):
@@ -285,7 +285,7 @@ def default_samples(n_harmonics: int) -> int:
 
 def signal_statistics(hb: HarmonicBalance, coeffs, dof: int = 0, n_fine: int | None = None):
     """``(mean, rms, max, min)`` of DOF `dof`; RMS of the signal minus its mean (what the text plots)."""
-    c = coeffs[:, dof]
+    c = coeffs[:, check_dof("signal_statistics", dof, coeffs.shape[1])]
     mean = c[0]
     rms = jnp.sqrt(0.5 * jnp.sum(c[1:] ** 2))
     n_fine = n_fine or 4 * hb.n_samples

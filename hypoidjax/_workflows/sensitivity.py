@@ -39,6 +39,7 @@ from .._solvers.continuation import BIFURCATION_LABELS, continuation
 from .._solvers.floquet import default_floquet_steps, monodromy, n_switches
 from .._solvers.hbm import solve_hbm
 from .._system import AbstractSystem
+from .._validation import check_dof
 
 
 #: Scalar response measures of a periodic signal ``s(t)`` (a DOF or an observable).
@@ -78,6 +79,8 @@ def signal_samples(
       e.g. the rotor's mesh force) or a callable ``(system, t, q, v, Ω) -> scalar``.
     - `n_fine`: samples per period (default 4 x the AFT samples).
     """
+    if observable is None:
+        check_dof("signal_samples", dof, system.ndof)
     coeffs = hb.full_coeffs(system, x, omega)
     r = hb.n_harmonics
     phase = _fine_phases(hb, n_fine)
@@ -124,6 +127,7 @@ def response(
     if measure not in MEASURES:
         raise ValueError(f"`response(measure={measure!r})`: expected one of {MEASURES}")
     if observable is None and measure in ("mean", "rms"):
+        check_dof("response", dof, system.ndof)
         c = hb.full_coeffs(system, x, omega)[:, dof]
         return c[0] if measure == "mean" else jnp.sqrt(0.5 * jnp.sum(c[1:] ** 2))
     s = signal_samples(system, hb, x, omega, dof=dof, observable=observable, n_fine=n_fine)
