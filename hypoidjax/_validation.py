@@ -81,18 +81,17 @@ def check_frequency(where: str, value, name: str = "omega"):
 
     Checked only where `value` is concrete (a call from Python, the usual case): inside a
     trace (`jit`, `vmap`, `grad` of the caller) it passes through unchecked, because a runtime
-    check is a host callback, which keeps the compiled program out of the program store. A
-    non-positive Ω is no silent time reversal: with Ω < 0 the harmonic balance converges to a
-    solution of the anti-damped problem, and Ω = 0 has no period.
+    check is a host callback, which keeps the compiled program out of the program store. Why
+    refuse rather than run: at Ω < 0 the harmonic balance converges to a solution of the
+    time-reversed, anti-damped problem, and Ω = 0 has no period.
     """
     if not _is_concrete(value):
         return value
     arr = np.asarray(value)
-    bad = ~(np.isfinite(arr) & (arr > 0))
-    if np.any(bad):
-        at = "" if arr.ndim == 0 else f" (entry {np.argwhere(bad)[0].tolist()} of shape {arr.shape})"
-        shown = arr if arr.ndim == 0 else arr[tuple(np.argwhere(bad)[0])]
-        raise ValueError(f"`{where}({name}=...)` got {_fmt(shown)}{at}; expected a finite frequency > 0.")
+    bad = np.argwhere(~(np.isfinite(arr) & (arr > 0)))
+    if len(bad):  # (k, ndim): a 0-d array has shape (1, 0) when it is bad
+        at = "" if arr.ndim == 0 else f" (entry {bad[0].tolist()} of shape {arr.shape})"
+        raise ValueError(f"`{where}({name}=...)` got {_fmt(arr[tuple(bad[0])])}{at}; expected a finite frequency > 0.")
     return value
 
 

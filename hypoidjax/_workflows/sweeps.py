@@ -155,6 +155,14 @@ def _settings(where, system, options, overrides, dof, half_backlash) -> _PointSe
     )
 
 
+def _frequencies(where: str, omegas):
+    """`omegas` as a float array after checking it: non-empty, 1-D, every Ω finite and > 0."""
+    omegas = jnp.asarray(omegas, float)
+    if omegas.ndim != 1 or omegas.shape[0] < 1:
+        raise ValueError(f"`{where}(omegas=...)` got shape {omegas.shape}; expected a non-empty 1-D array.")
+    return check_frequency(where, omegas, "omegas")
+
+
 def _concat(results: list[SweepResult], n: int) -> SweepResult:
     return jax.tree.map(lambda *a: jnp.concatenate(a)[:n], *results)
 
@@ -192,10 +200,7 @@ def sequential_sweep(
     """
     where = "sequential_sweep"
     settings = _settings(where, system, options, overrides, dof, half_backlash)
-    omegas = jnp.asarray(omegas, float)
-    if omegas.ndim != 1 or omegas.shape[0] < 1:
-        raise ValueError(f"`{where}(omegas=...)` got shape {omegas.shape}; expected a non-empty 1-D array.")
-    check_frequency(where, omegas, "omegas")
+    omegas = _frequencies(where, omegas)
     y = initial_state(system, y0, where)
     n = omegas.shape[0]
     if chunk_size is None:
@@ -244,10 +249,7 @@ def bifurcation_diagram(
     """
     where = "bifurcation_diagram"
     settings = _settings(where, system, options, overrides, dof, half_backlash)
-    omegas = jnp.asarray(omegas, float)
-    if omegas.ndim != 1 or omegas.shape[0] < 1:
-        raise ValueError(f"`{where}(omegas=...)` got shape {omegas.shape}; expected a non-empty 1-D array.")
-    check_frequency(where, omegas, "omegas")
+    omegas = _frequencies(where, omegas)
     y0s = jnp.asarray(y0s, float)
     n, state = omegas.shape[0], 2 * system.ndof
     if y0s.ndim == 2:
